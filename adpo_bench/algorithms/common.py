@@ -1,0 +1,85 @@
+"""Pieces several algorithms share: reward scaling, advantage estimation, target networks."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+
+class RunningRewardScaler:
+    """Divides rewards by the running std of a discounted return, clipped to ±``clip``.
+
+    As the reference's ``RunningRewardScaler``, its own discount is 0.99 whatever the task's.
+    """
+
+    def __init__(self, n_envs: int, gamma: float = 0.99, clip: float = 10.0, eps: float = 1e-8) -> None:
+        self.gamma, self.clip, self.eps = gamma, clip, eps
+        self.ret = torch.zeros(n_envs, dtype=torch.float64)
+        self.mean = torch.zeros((), dtype=torch.float64)
+        self.var = torch.ones((), dtype=torch.float64)
+        self.count = torch.tensor(1e-4, dtype=torch.float64)
+
+    def _update(self, batch: Tensor) -> None:
+        b_mean, b_var, b_count = batch.mean(), batch.var(unbiased=False), batch.numel()
+        delta = b_mean - self.mean
+        total = self.count + b_count
+        self.mean = self.mean + delta * b_count / total
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
+        self.var = m2 / total
+        self.count = total
+
+    def __call__(self, rewards: Tensor, dones: Tensor) -> Tensor:
+        """Scale a (T, n_envs) block of rewards; ``dones`` ends each env's running return."""
+        for t in range(rewards.shape[0]):
+            self.ret = self.ret * self.gamma + rewards[t].double()
+            self._update(self.ret)
+            self.ret = self.ret * (~dones[t]).double()
+        scaled = rewards.double() / torch.sqrt(self.var + self.eps)
+        return scaled.clamp(-self.clip, self.clip).to(rewards.dtype)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"ret": self.ret, "mean": self.mean, "var": self.var, "count": self.count}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.ret, self.mean, self.var, self.count = state["ret"], state["mean"], state["var"], state["count"]
+
+
+def gae(
+    rewards: Tensor,
+    values: Tensor,
+    next_values: Tensor,
+    terminated: Tensor,
+    truncated: Tensor,
+    gamma: float,
+    lam: float,
+) -> Tensor:
+    """Generalised advantage estimates over a (T, n_envs) rollout.
+
+    ``next_values[t]`` is V of the true successor of step t, so a truncated episode bootstraps
+    from its own final state, a terminated one does not bootstrap, and no estimate runs across
+    an episode boundary.
+    """
+    advantages = torch.zeros_like(rewards)
+    last = torch.zeros_like(rewards[0])
+    not_terminated = (~terminated).to(rewards.dtype)
+    continues = (~(terminated | truncated)).to(rewards.dtype)
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        delta = rewards[t] + gamma * next_values[t] * not_terminated[t] - values[t]
+        last = delta + gamma * lam * continues[t] * last
+        advantages[t] = last
+    return advantages
+
+
+@torch.no_grad()
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target ← (1 − τ)·target + τ·source."""
+    torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+def batched(fn: Any, *tensors: Tensor, batch_size: int) -> Tensor:
+    """Apply ``fn`` over leading-dim slices of ``tensors`` and concatenate (bounded memory, no grad)."""
+    n = tensors[0].shape[0]
+    with torch.no_grad():
+        return torch.cat([fn(*(t[i : i + batch_size] for t in tensors)) for i in range(0, n, batch_size)])

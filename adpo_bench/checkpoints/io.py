@@ -1,0 +1,99 @@
+"""Pre-trained policy files: safetensors (no pickle), pinned by sha256, with provenance.
+
+A file holds the ε-network's weights under ``network.*``, the normalisation bounds under
+``normalization.*``, and in the safetensors header the JSON of the policy's
+:class:`DiffusionConfig` and of its provenance (data set, its sha256, settings, command).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from adpo_bench.fileio import file_sha256
+from adpo_bench.policy.diffusion import DiffusionConfig, DiffusionPolicy
+from adpo_bench.specs import CheckpointSpec, TaskSpec
+from adpo_bench.tasks.base import Normalization
+
+FORMAT = "adpo_bench.diffusion_policy/1"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is missing, corrupt, or does not fit its task."""
+
+
+def save_policy(
+    path: str | Path, policy: DiffusionPolicy, normalization: Normalization, provenance: dict[str, Any]
+) -> str:
+    """Write ``policy`` to ``path`` atomically; returns the file's sha256."""
+    path = Path(path)
+    tensors = {f"network.{k}": v.detach().cpu().contiguous() for k, v in policy.network.state_dict().items()}
+    for key, value in normalization.to_arrays().items():
+        tensors[f"normalization.{key}"] = torch.from_numpy(np.asarray(value, dtype=np.float64))
+    header = {
+        "format": FORMAT,
+        "config": json.dumps(policy.config.to_dict(), sort_keys=True),
+        "provenance": json.dumps(provenance, sort_keys=True),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata=header)
+    os.replace(tmp, path)
+    return file_sha256(path)
+
+
+def read_policy_file(path: str | Path) -> tuple[DiffusionPolicy, Normalization, dict[str, Any]]:
+    """Load a policy file without checks against a spec; returns (policy, normalisation, provenance)."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint file {path} does not exist")
+    try:
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as fh:
+            header = fh.metadata() or {}
+        tensors = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint file {path} is unreadable ({exc})") from exc
+    if header.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint file {path} is not an adpo_bench policy (format {header.get('format')!r})")
+    config = DiffusionConfig.from_dict(json.loads(header["config"]))
+    policy = DiffusionPolicy(config)
+    network_state = {k.removeprefix("network."): v for k, v in tensors.items() if k.startswith("network.")}
+    policy.network.load_state_dict(network_state)
+    normalization = Normalization.from_arrays(
+        {k.removeprefix("normalization."): v.numpy() for k, v in tensors.items() if k.startswith("normalization.")}
+    )
+    return policy, normalization, json.loads(header["provenance"])
+
+
+def load_checkpoint(spec: CheckpointSpec, task: TaskSpec) -> tuple[DiffusionPolicy, Normalization]:
+    """Load a registered checkpoint after checking its sha256 and that its dimensions fit ``task``."""
+    if not spec.path.exists():
+        raise CheckpointError(f"checkpoint {spec.name!r}: file {spec.path} is missing; rebuild: {spec.rebuild}")
+    actual = file_sha256(spec.path)
+    if actual != spec.sha256:
+        raise CheckpointError(
+            f"checkpoint {spec.name!r}: sha256 {actual[:12]}… does not match the registered "
+            f"{spec.sha256[:12]}…; the file is corrupt or was replaced (rebuild: {spec.rebuild})"
+        )
+    policy, normalization, _ = read_policy_file(spec.path)
+    check_fits(spec.name, policy.config, task)
+    return policy, normalization
+
+
+def check_fits(name: str, config: DiffusionConfig, task: TaskSpec) -> None:
+    expected = (task.obs_dim, task.act_dim, task.act_steps)
+    actual = (config.obs_dim, config.act_dim, config.horizon)
+    if actual != expected:
+        raise CheckpointError(
+            f"checkpoint {name!r} has (obs_dim, act_dim, horizon) = {actual} but task {task.name!r} "
+            f"needs {expected}"
+        )

@@ -1,0 +1,41 @@
+"""The default executor: cells in this process (one worker) or in N subprocesses at a time."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor, as_completed
+
+from adpo_bench.executors.base import Job, OnDone, Outcome, run_in_process
+
+# One torch thread per cell: at these batch sizes a second thread gains little, and when it has
+# to share a core with an env worker or another cell it slows the cell down many times over.
+DEFAULT_THREADS = 1
+
+
+class LocalExecutor:
+    """``workers == 1``: run cells one after another in this process; else one subprocess per cell."""
+
+    def __init__(self, workers: int = 1, threads: int | None = None) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self.threads = int(threads or DEFAULT_THREADS)
+
+    def run(self, jobs: list[Job], on_done: OnDone) -> None:
+        if self.workers == 1:
+            for job in jobs:
+                on_done(job, run_in_process(job.path, self.threads))
+            return
+        with ThreadPoolExecutor(max_workers=self.workers) as pool:
+            futures = {pool.submit(self._subprocess, job): job for job in jobs}
+            for future in as_completed(futures):
+                on_done(futures[future], future.result())
+
+    def _subprocess(self, job: Job) -> Outcome:
+        command = [sys.executable, "-m", "adpo_bench", "cell", "run", str(job.path), "--threads", str(self.threads)]
+        with open(job.path / "run.log", "ab") as log:
+            result = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, check=False)
+        if result.returncode == 0:
+            return Outcome(True)
+        return Outcome(False, f"exit status {result.returncode}; see {job.path / 'run.log'}")

@@ -1,0 +1,98 @@
+"""Crash-safe file primitives: atomic replace, durable append, hashing.
+
+Every write that others may read goes through here, so a kill -9 at any moment leaves either
+the old or the new content, never a torn file (JSONL appends may leave one torn last line,
+which readers drop).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+
+def file_sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _fsync_dir(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def canonical_json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def atomic_write_json(path: str | Path, obj: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_json(path: str | Path) -> Any:
+    return json.loads(Path(path).read_text())
+
+
+def append_jsonl(path: str | Path, rows: Iterable[dict[str, Any]]) -> None:
+    lines = "".join(canonical_json(row) + "\n" for row in rows)
+    if not lines:
+        return
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write(lines)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def write_jsonl(path: str | Path, rows: Iterable[dict[str, Any]]) -> None:
+    atomic_write_bytes(path, "".join(canonical_json(row) + "\n" for row in rows).encode())
+
+
+def sync_jsonl(path: str | Path, rows: list[dict[str, Any]]) -> None:
+    """Make the file hold exactly ``rows``: append when it holds a clean prefix, rewrite otherwise."""
+    path = Path(path)
+    lines = [canonical_json(row) + "\n" for row in rows]
+    current = path.read_text(encoding="utf-8") if path.exists() else ""
+    done, offset = 0, 0
+    while done < len(lines) and current.startswith(lines[done], offset):
+        offset += len(lines[done])
+        done += 1
+    if offset == len(current):
+        append_jsonl(path, rows[done:])
+    else:
+        write_jsonl(path, rows)
+
+
+def read_jsonl(path: str | Path) -> list[dict[str, Any]]:
+    """Rows of a JSONL file; a torn last line (from a kill mid-append) is dropped."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            break
+    return rows

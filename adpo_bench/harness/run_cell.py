@@ -1,0 +1,248 @@
+"""Run one cell: load its checkpoint, fine-tune, evaluate, record, checkpoint, resume.
+
+Per iteration the training envs are reset with a seed derived from (cell seed, iteration), so
+a cell resumed from a checkpoint at an iteration boundary continues exactly as if it had never
+stopped. Evaluation runs one full episode on each eval env from the same start states every
+time, inside a forked RNG, so it never perturbs training.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+import traceback
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from adpo_bench import registry
+from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, OptimizerFactory, build_config
+from adpo_bench.checkpoints.io import CheckpointError, load_checkpoint
+from adpo_bench.harness.plan import Cell
+from adpo_bench.harness.rollout import EnvPool, EpisodeStats
+from adpo_bench.specs import TaskSpec
+from adpo_bench.store.layout import CellDir
+from adpo_bench.store.provenance import provenance
+
+EVAL_SEED_OFFSET = 1_000_003
+
+
+def optimizer_factory(per_role: dict[str, dict[str, Any]]) -> OptimizerFactory:
+    """The harness's injection point: role → the optimizer the cell's config names for it."""
+
+    def make(role: str, params: Iterable[torch.nn.Parameter], lr: float) -> torch.optim.Optimizer:
+        entry = per_role[role]
+        factory = registry.optimizers.get(entry["optimizer"])
+        return factory(params, lr=lr, **entry["hyperparameters"])  # type: ignore[no-any-return]
+
+    return make
+
+
+def iteration_seed(seed: int, iteration: int) -> int:
+    return int(np.random.SeedSequence([seed, iteration]).generate_state(1)[0])
+
+
+def _episode_row(task: TaskSpec, stats: EpisodeStats) -> dict[str, Any]:
+    returns = np.asarray(stats.returns)
+    mean = float(returns.mean())
+    normalized = task.normalized_score(mean)
+    return {
+        "eval_return_mean": mean,
+        "eval_return_std": float(returns.std()),
+        "normalized_score": normalized,
+        "success_rate": float(np.mean(stats.successes)) if task.has_success else None,
+        "n_episodes": len(returns),
+        "episode_length_mean": float(np.mean(stats.lengths)),
+    }
+
+
+@dataclass
+class Progress:
+    iteration: int = 0
+    env_steps: int = 0
+    elapsed: float = 0.0
+
+
+class CellRunner:
+    def __init__(self, cell: Cell, cell_dir: CellDir, *, threads: int | None = None) -> None:
+        self.cell, self.dir = cell, cell_dir
+        config = cell.config
+        self.budget = config["budget"]
+        if threads:
+            torch.set_num_threads(threads)
+        self.device = torch.device(cell.execution.get("device", "cpu"))
+        self.task: TaskSpec = registry.tasks.get(cell.task)
+        checkpoint = registry.checkpoints.get(config["checkpoint"]["name"])
+        if checkpoint.sha256 != config["checkpoint"]["sha256"]:
+            raise CheckpointError(
+                f"checkpoint {checkpoint.name!r} changed since this cell was planned "
+                f"({config['checkpoint']['sha256'][:12]}… → {checkpoint.sha256[:12]}…); plan the suite again"
+            )
+        policy, self.normalization = load_checkpoint(checkpoint, self.task)
+        algo_cls = registry.algorithms.get(cell.algorithm)
+        torch.manual_seed(cell.seed)
+        self.algo: Algorithm = algo_cls(
+            AlgorithmContext(
+                task=self.task,
+                policy=policy.to(self.device),
+                config=build_config(algo_cls, config["algorithm"]["params"]),
+                make_optimizer=optimizer_factory(config["optimizers"]),
+                n_envs=self.budget["n_envs"],
+                n_steps=self.budget["n_steps"],
+                n_iterations=self.budget["n_iterations"],
+                device=self.device,
+            )
+        )
+        workers = bool(cell.execution.get("env_workers", 0))
+        groups = self.budget["env_groups"]
+        self.train_envs = EnvPool(self.task.make_env, self.budget["n_envs"], self.normalization,
+                                  n_groups=groups, workers=workers, device=self.device)
+        n_eval = self.budget["n_eval_envs"]
+        self.eval_envs = EnvPool(self.task.make_env, n_eval, self.normalization,
+                                 n_groups=groups if n_eval % groups == 0 else 1, workers=workers, device=self.device)
+        self.eval_steps = math.ceil(self.task.max_episode_steps / self.task.act_steps) + 1
+        self.checkpoint_every = cell.execution.get("checkpoint_every") or self.budget["eval_every"]
+
+    def close(self) -> None:
+        self.train_envs.close()
+        self.eval_envs.close()
+
+    def _evaluate(self, progress: Progress) -> dict[str, Any]:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(self.cell.seed + EVAL_SEED_OFFSET + progress.iteration)
+            stats = self.eval_envs.evaluate(self.algo, self.cell.seed + EVAL_SEED_OFFSET, self.eval_steps)
+        return {"iteration": progress.iteration, "env_steps": progress.env_steps, **_episode_row(self.task, stats)}
+
+    def _rng_state(self) -> dict[str, Any]:
+        state = {"torch": torch.get_rng_state()}
+        if self.device.type == "cuda":
+            state["cuda"] = torch.cuda.get_rng_state(self.device)
+        return state
+
+    def _save(self, progress: Progress, curve: list[dict[str, Any]], iterations: list[dict[str, Any]]) -> None:
+        state = {
+            "iteration": progress.iteration,
+            "env_steps": progress.env_steps,
+            "elapsed": progress.elapsed,
+            "algorithm": self.algo.state_dict(),
+            "rng": self._rng_state(),
+        }
+        self.dir.save_checkpoint(state, curve, iterations)
+
+    def run(self, *, progress_bar: bool = False) -> dict[str, Any]:
+        n_iterations = self.budget["n_iterations"]
+        steps_per_iteration = self.budget["n_envs"] * self.budget["n_steps"] * self.task.act_steps
+        state = self.dir.load_checkpoint()
+        if state is not None:
+            self.algo.load_state_dict(state["algorithm"])
+            torch.set_rng_state(state["rng"]["torch"])
+            if "cuda" in state["rng"]:
+                torch.cuda.set_rng_state(state["rng"]["cuda"], self.device)
+            progress = Progress(state["iteration"], state["env_steps"], state["elapsed"])
+            curve, iterations = list(state["curve"]), list(state["iterations"])
+        else:
+            self.dir.reset_logs()
+            progress = Progress()
+            start = time.perf_counter()
+            curve, iterations = [self._evaluate(progress)], []
+            progress.elapsed += time.perf_counter() - start
+            curve[-1].update(wall_time=progress.elapsed, env_steps_per_s=None)
+            self._save(progress, curve, iterations)
+
+        bar = tqdm(total=n_iterations, initial=progress.iteration, desc=self.cell.label, leave=False,
+                   disable=not progress_bar, unit="it")
+        while progress.iteration < n_iterations:
+            it = progress.iteration
+            t0 = time.perf_counter()
+            episodes = self.train_envs.collect(self.algo, self.budget["n_steps"], iteration_seed(self.cell.seed, it))
+            t1 = time.perf_counter()
+            metrics = self.algo.update(it)
+            t2 = time.perf_counter()
+            progress.iteration += 1
+            progress.env_steps += steps_per_iteration
+            progress.elapsed += t2 - t0
+            iterations.append({
+                "iteration": progress.iteration,
+                "env_steps": progress.env_steps,
+                "rollout_s": t1 - t0,
+                "update_s": t2 - t1,
+                "env_steps_per_s": steps_per_iteration / (t2 - t0),
+                "rollout_env_steps_per_s": steps_per_iteration / (t1 - t0),
+                "train_return_mean": float(np.mean(episodes.returns)) if episodes.returns else None,
+                "train_episodes": len(episodes.returns),
+                **{k: float(v) for k, v in metrics.items()},
+            })
+            if progress.iteration % self.budget["eval_every"] == 0 or progress.iteration == n_iterations:
+                t3 = time.perf_counter()
+                row = self._evaluate(progress)
+                progress.elapsed += time.perf_counter() - t3
+                since = [r for r in iterations if r["iteration"] > curve[-1]["iteration"]]
+                seconds = sum(r["rollout_s"] + r["update_s"] for r in since)
+                row.update(wall_time=progress.elapsed, env_steps_per_s=len(since) * steps_per_iteration / seconds)
+                curve.append(row)
+            if progress.iteration % self.checkpoint_every == 0 or progress.iteration == n_iterations:
+                self._save(progress, curve, iterations)
+            bar.update(1)
+            bar.set_postfix(ret=f"{curve[-1]['eval_return_mean']:.1f}")
+        bar.close()
+        summary = summarize(self.task, curve, iterations, progress)
+        self.dir.mark_done(summary)
+        return summary
+
+
+def summarize(task: TaskSpec, curve: list[dict[str, Any]], iterations: list[dict[str, Any]], progress: Progress) -> dict[str, Any]:
+    last = curve[-1]
+    return {
+        "pretrained_return": curve[0]["eval_return_mean"],
+        "pretrained_normalized_score": curve[0]["normalized_score"],
+        "pretrained_success_rate": curve[0]["success_rate"],
+        "final_return": last["eval_return_mean"],
+        "final_normalized_score": last["normalized_score"],
+        "final_success_rate": last["success_rate"],
+        "best_return": max(r["eval_return_mean"] for r in curve),
+        "iterations": progress.iteration,
+        "env_steps": progress.env_steps,
+        "wall_time_s": progress.elapsed,
+        "mean_env_steps_per_s": float(np.mean([r["env_steps_per_s"] for r in iterations])) if iterations else None,
+        "n_evaluations": len(curve),
+    }
+
+
+def run_cell(cell_dir: CellDir, *, threads: int | None = None, progress_bar: bool = False) -> dict[str, Any]:
+    """Run (or resume) the cell stored in ``cell_dir``; records a failure before re-raising it."""
+    cell = Cell.from_record(cell_dir.read_cell()["cell"])
+    with cell_dir.lock():
+        if cell_dir.summary_json.exists():
+            return cell_dir.summary() or {}
+        runner = None
+        try:
+            runner = CellRunner(cell, cell_dir, threads=threads)
+            summary = runner.run(progress_bar=progress_bar)
+        except BaseException as exc:
+            if not isinstance(exc, KeyboardInterrupt):
+                cell_dir.mark_failed({
+                    "error": f"{type(exc).__name__}: {exc}",
+                    "traceback": traceback.format_exc(),
+                    "host": platform.node(),
+                    "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                })
+            raise
+        finally:
+            if runner is not None:
+                runner.close()
+        cell_dir.failed_json.unlink(missing_ok=True)
+        return summary
+
+
+def prepare_cell(cell_dir: CellDir, cell: Cell) -> None:
+    """Write ``cell.json`` (config + provenance) unless it already holds this cell."""
+    if cell_dir.cell_json.exists():
+        existing = cell_dir.read_cell()
+        if existing.get("cell", {}).get("cell_id") == cell.cell_id:
+            return
+    cell_dir.write_cell({"cell": cell.record(), "provenance": provenance(cell)})

@@ -1,0 +1,205 @@
+"""Registries of tasks, checkpoints, algorithms, optimizers and executors.
+
+Each registry reads one entry-point group. The project declares its own built-ins in its
+pyproject under the same groups, so third-party plugins and built-ins take one path.
+Entry points are scanned on first use and loaded only when a name is looked up; a plugin that
+fails to import is recorded (by name and distribution) and never breaks the rest.
+
+Set ``ADPO_BENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to load only this project's own entry points.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.metadata as metadata
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from adpo_bench.specs import CheckpointSpec, TaskSpec
+
+T = TypeVar("T")
+
+DISABLE_AUTOLOAD_ENV = "ADPO_BENCH_DISABLE_PLUGIN_AUTOLOAD"
+OWN_DISTRIBUTION = "adpo-bench"
+IN_PROCESS = "<in-process>"
+
+
+class RegistryError(LookupError):
+    """A name that cannot be resolved: unknown, conflicting, or a plugin that failed to load."""
+
+
+@dataclass
+class _Entry:
+    name: str
+    distribution: str
+    value: str  # "module:attr" for entry points, repr for in-process objects
+    loader: Callable[[], Any] | None
+    obj: Any = None
+    loaded: bool = False
+    error: str | None = None
+
+
+def _normalise(dist_name: str) -> str:
+    return dist_name.lower().replace("_", "-").replace(".", "-")
+
+
+def _autoload_enabled() -> bool:
+    return os.environ.get(DISABLE_AUTOLOAD_ENV, "").strip().lower() in ("", "0", "false", "no")
+
+
+class Registry(Generic[T]):
+    """Name → object registry backed by one entry-point group plus in-process registrations."""
+
+    def __init__(self, kind: str, group: str, validate: Callable[[str, Any], None] | None = None) -> None:
+        self.kind = kind
+        self.group = group
+        self._validate = validate
+        self._entries: dict[str, _Entry] = {}
+        self._conflicts: dict[str, list[str]] = {}
+        self._scanned = False
+
+    # --- discovery -------------------------------------------------------------------------
+    def _scan(self) -> None:
+        if self._scanned:
+            return
+        self._scanned = True
+        autoload = _autoload_enabled()
+        for ep in metadata.entry_points(group=self.group):
+            dist = ep.dist.name if ep.dist is not None else "<unknown distribution>"
+            if not autoload and _normalise(dist) != OWN_DISTRIBUTION:
+                continue
+            self._add(_Entry(name=ep.name, distribution=dist, value=ep.value, loader=ep.load))
+
+    def _add(self, entry: _Entry) -> None:
+        existing = self._entries.get(entry.name)
+        if existing is not None and existing.distribution != entry.distribution:
+            claimants = self._conflicts.setdefault(entry.name, [existing.distribution])
+            claimants.append(entry.distribution)
+            return
+        self._entries[entry.name] = entry
+
+    def refresh(self) -> None:
+        """Forget entry-point scans (keeps in-process registrations); for tests and notebooks."""
+        kept = {n: e for n, e in self._entries.items() if e.distribution == IN_PROCESS}
+        self._entries, self._conflicts, self._scanned = {}, {}, False
+        self._scan()
+        for name, entry in kept.items():
+            self._entries[name] = entry
+
+    # --- public API ------------------------------------------------------------------------
+    def register(self, name: str, obj: T, *, override: bool = False) -> None:
+        """Register ``obj`` under ``name`` in this process."""
+        self._scan()
+        if name in self._entries and not override:
+            raise RegistryError(
+                f"{self.kind} {name!r} is already registered by {self._entries[name].distribution}; "
+                "pass override=True to replace it"
+            )
+        if self._validate is not None:
+            self._validate(name, obj)
+        self._conflicts.pop(name, None)
+        self._entries[name] = _Entry(name, IN_PROCESS, repr(obj), None, obj=obj, loaded=True)
+
+    def unregister(self, name: str) -> None:
+        self._scan()
+        self._entries.pop(name, None)
+        self._conflicts.pop(name, None)
+
+    def names(self) -> list[str]:
+        self._scan()
+        return sorted(set(self._entries) | set(self._conflicts))
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and name in self.names()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())
+
+    def distribution(self, name: str) -> str:
+        self._scan()
+        if name in self._conflicts:
+            return " + ".join(self._conflicts[name])
+        return self._entry(name).distribution
+
+    def get(self, name: str) -> T:
+        self._scan()
+        if name in self._conflicts:
+            both = " and ".join(repr(d) for d in self._conflicts[name])
+            raise RegistryError(f"{self.kind} {name!r} is claimed by two distributions: {both}")
+        entry = self._entry(name)
+        if not entry.loaded:
+            self._load(entry)
+        if entry.error is not None:
+            raise RegistryError(
+                f"{self.kind} plugin {name!r} from distribution {entry.distribution!r} failed to load: "
+                f"{entry.error}"
+            )
+        return entry.obj  # type: ignore[no-any-return]
+
+    def problems(self) -> dict[str, str]:
+        """Every name that cannot be used, with why; loads all entries to find out."""
+        out: dict[str, str] = {}
+        for name in self.names():
+            try:
+                self.get(name)
+            except RegistryError as exc:
+                out[name] = str(exc)
+        return out
+
+    # --- internals -------------------------------------------------------------------------
+    def _entry(self, name: str) -> _Entry:
+        try:
+            return self._entries[name]
+        except KeyError:
+            raise RegistryError(self._unknown_message(name)) from None
+
+    def _unknown_message(self, name: str) -> str:
+        known = self.names()
+        close = difflib.get_close_matches(name, known, n=3, cutoff=0.5)
+        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        listing = ", ".join(known) if known else "none registered"
+        return f"unknown {self.kind} {name!r}{hint} (known: {listing})"
+
+    def _load(self, entry: _Entry) -> None:
+        entry.loaded = True
+        assert entry.loader is not None
+        try:
+            obj = entry.loader()
+            if self._validate is not None:
+                self._validate(entry.name, obj)
+        except Exception as exc:  # a broken plugin must not break the rest
+            entry.error = f"{type(exc).__name__}: {exc}"
+            return
+        entry.obj = obj
+
+
+def _require_callable(name: str, obj: Any) -> None:
+    if not callable(obj):
+        raise TypeError(f"{name!r} must be callable, got {type(obj).__name__}")
+
+
+def _require_instance(expected: type) -> Callable[[str, Any], None]:
+    def check(name: str, obj: Any) -> None:
+        if not isinstance(obj, expected):
+            raise TypeError(f"{name!r} must be a {expected.__name__}, got {type(obj).__name__}")
+
+    return check
+
+
+tasks: Registry[TaskSpec] = Registry("task", "adpo_bench.tasks", _require_instance(TaskSpec))
+checkpoints: Registry[CheckpointSpec] = Registry(
+    "checkpoint", "adpo_bench.checkpoints", _require_instance(CheckpointSpec)
+)
+algorithms: Registry[Any] = Registry("algorithm", "adpo_bench.algorithms", _require_callable)
+optimizers: Registry[Any] = Registry("optimizer", "adpo_bench.optimizers", _require_callable)
+executors: Registry[Any] = Registry("executor", "adpo_bench.executors", _require_callable)
+
+ALL: dict[str, Registry[Any]] = {
+    "tasks": tasks,
+    "checkpoints": checkpoints,
+    "algorithms": algorithms,
+    "optimizers": optimizers,
+    "executors": executors,
+}

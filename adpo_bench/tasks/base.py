@@ -1,0 +1,93 @@
+"""What every task's environment looks like to the harness.
+
+A task's ``make_env(n_envs, seed, normalization)`` returns a :class:`ChunkedVectorEnv`: a
+Gymnasium vector env whose actions are chunks ``(n_envs, act_steps, act_dim)`` in [-1, 1],
+whose observations are normalised to [-1, 1], and which resets finished envs in the same step
+(Gymnasium's ``AutoresetMode.SAME_STEP``). Its ``info`` always carries:
+
+* ``final_obs``: ``(n_envs, obs_dim)``; the last observation of envs whose episode ended in this
+  step, and the current observation elsewhere;
+* ``success``: ``(n_envs,)`` bool; whether the episode that ended in this step succeeded (False
+  where the task has no success notion or no episode ended).
+
+``step_async``/``step_wait`` let the harness overlap env stepping with policy sampling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """Min/max bounds mapping raw observations and actions to [-1, 1] (the reference's scheme)."""
+
+    obs_min: NDArray[np.float64]
+    obs_max: NDArray[np.float64]
+    act_min: NDArray[np.float64]
+    act_max: NDArray[np.float64]
+
+    KEYS = ("obs_min", "obs_max", "act_min", "act_max")
+
+    @staticmethod
+    def identity(obs_dim: int, act_dim: int) -> Normalization:
+        """Bounds of [-1, 1]: for tasks whose env is normalised by construction."""
+        return Normalization(-np.ones(obs_dim), np.ones(obs_dim), -np.ones(act_dim), np.ones(act_dim))
+
+    @staticmethod
+    def from_data(observations: NDArray[Any], actions: NDArray[Any]) -> Normalization:
+        return Normalization(
+            obs_min=observations.min(axis=0).astype(np.float64),
+            obs_max=observations.max(axis=0).astype(np.float64),
+            act_min=actions.min(axis=0).astype(np.float64),
+            act_max=actions.max(axis=0).astype(np.float64),
+        )
+
+    def normalize_obs(self, obs: NDArray[Any]) -> FloatArray:
+        scaled = 2.0 * ((obs - self.obs_min) / (self.obs_max - self.obs_min + 1e-6) - 0.5)
+        return scaled.astype(np.float32)
+
+    def unnormalize_obs(self, obs: NDArray[Any]) -> NDArray[np.float64]:
+        return (obs / 2.0 + 0.5) * (self.obs_max - self.obs_min + 1e-6) + self.obs_min
+
+    def normalize_action(self, action: NDArray[Any]) -> FloatArray:
+        scaled = 2.0 * ((action - self.act_min) / (self.act_max - self.act_min + 1e-6) - 0.5)
+        return scaled.astype(np.float32)
+
+    def unnormalize_action(self, action: NDArray[Any]) -> NDArray[np.float64]:
+        return (action / 2.0 + 0.5) * (self.act_max - self.act_min + 1e-6) + self.act_min
+
+    def to_arrays(self) -> dict[str, NDArray[np.float64]]:
+        return {
+            "obs_min": self.obs_min,
+            "obs_max": self.obs_max,
+            "act_min": self.act_min,
+            "act_max": self.act_max,
+        }
+
+    @staticmethod
+    def from_arrays(arrays: dict[str, Any]) -> Normalization:
+        return Normalization(**{k: np.asarray(arrays[k], dtype=np.float64) for k in Normalization.KEYS})
+
+
+class ChunkedVectorEnv(gym.vector.VectorEnv):  # type: ignore[misc]
+    """Base for the harness's vector envs; adds the asynchronous step pair."""
+
+    num_envs: int
+    obs_dim: int
+    act_dim: int
+    act_steps: int
+
+    def step_async(self, actions: NDArray[Any]) -> None:
+        self._pending_actions = actions
+
+    def step_wait(self) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
+        actions, self._pending_actions = self._pending_actions, None
+        return self.step(actions)  # type: ignore[no-any-return]

@@ -1,0 +1,48 @@
+"""Small suites and stores for tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from adpo_bench.harness.plan import Cell, plan, select
+from adpo_bench.harness.run_cell import prepare_cell
+from adpo_bench.harness.suite import load_suite
+from adpo_bench.store.layout import CellDir, ResultStore
+
+TINY_SUITE = """
+[suite]
+name = "tiny"
+tasks = ["reach"]
+algorithms = ["dppo"]
+optimizers = ["adamw", "adapg"]
+seeds = [0, 1]
+
+[budget]
+n_iterations = {n_iterations}
+n_envs = 8
+n_steps = 10
+eval_every = 2
+n_eval_envs = 8
+
+[optimizers.adapg]
+lam = 0.9
+
+[algorithms.dppo]
+batch_size = 40
+update_epochs = 2
+"""
+
+
+def write_suite(folder: Path, n_iterations: int = 4, text: str = TINY_SUITE) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "tiny.toml"
+    path.write_text(text.format(n_iterations=n_iterations))
+    return path
+
+
+def tiny_cell(folder: Path, n_iterations: int = 4, arm: str = "adapg", seed: int = 0) -> tuple[Cell, CellDir]:
+    suite = load_suite(str(write_suite(folder, n_iterations)))
+    (cell,) = select(plan(suite), arms=[arm], seeds=[seed])
+    cell_dir = ResultStore(folder / "results").cell_dir(suite.name, cell.relpath)
+    prepare_cell(cell_dir, cell)
+    return cell, cell_dir
