@@ -8,6 +8,10 @@ import sys
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from adpo_bench.executors.base import Executor
 
 DEFAULT_SUITE = "smoke"
 RESULTS_ENV = "ADPO_BENCH_RESULTS"
@@ -38,7 +42,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 # --- run -----------------------------------------------------------------------------------
-def _executor(args: argparse.Namespace) -> object:
+def _executor(args: argparse.Namespace) -> Executor:
     from adpo_bench import registry
 
     factory = registry.executors.get(args.executor)
@@ -63,11 +67,21 @@ def cmd_run(args: argparse.Namespace) -> int:
     chosen = select(cells, algorithms=args.algorithm, arms=args.optimizer, tasks=args.task, seeds=args.seeds)
     store = ResultStore(_results(args))
     executor = _executor(args)
-    report = run_suite(suite, store, chosen, cells, executor, rerun_failed=args.rerun_failed,
-                       rerun_done=args.rerun_done, progress=not args.quiet)  # type: ignore[arg-type]
+    report = run_suite(
+        suite,
+        store,
+        chosen,
+        cells,
+        executor,
+        rerun_failed=args.rerun_failed,
+        rerun_done=args.rerun_done,
+        progress=not args.quiet,
+    )
     skipped = ", ".join(f"{n} {s}" for s, n in sorted(report.skipped.items())) or "none"
-    print(f"{suite.name}: {report.selected} of {report.planned} cells selected; ran {report.succeeded}, "
-          f"failed {len(report.failed)}, skipped {skipped}")
+    print(
+        f"{suite.name}: {report.selected} of {report.planned} cells selected; ran {report.succeeded}, "
+        f"failed {len(report.failed)}, skipped {skipped}"
+    )
     for label, error in report.failed:
         print(f"  failed: {label}: {error}")
     if not args.no_leaderboard:
@@ -145,8 +159,10 @@ def cmd_data_make(args: argparse.Namespace) -> int:
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise CliError(f"unknown data set {args.name!r}{hint} (known: {', '.join(sorted(MAKERS))})")
     manifest = MAKERS[args.name].make(args.root, progress=not args.quiet)
-    print(f"{manifest['dataset_id']}: {manifest['total_episodes']} episodes, {manifest['total_steps']} steps, "
-          f"sha256 {manifest['sha256']}")
+    print(
+        f"{manifest['dataset_id']}: {manifest['total_episodes']} episodes, {manifest['total_steps']} steps, "
+        f"sha256 {manifest['sha256']}"
+    )
     return 0
 
 
@@ -162,11 +178,11 @@ def cmd_data_list(args: argparse.Namespace) -> int:
 
 
 def cmd_pretrain(args: argparse.Namespace) -> int:
+    import torch
+
     from adpo_bench import registry
     from adpo_bench.datasets.minari_io import load_transitions
     from adpo_bench.policy.pretrain import config_for, pretrain
-
-    import torch
 
     torch.set_num_threads(args.threads)
     task = registry.tasks.get(args.task)
@@ -177,8 +193,19 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     overrides = {"n_updates": args.updates, "seed": args.seed}
     config = config_for(task, **{k: v for k, v in overrides.items() if v is not None})
     output = Path(args.output or f"{args.task}-pretrained.safetensors")
-    command = " ".join(["adpo-bench", "pretrain", args.task, "--dataset", dataset, "--updates",
-                        str(config.n_updates), "--seed", str(config.seed)])
+    command = " ".join(
+        [
+            "adpo-bench",
+            "pretrain",
+            args.task,
+            "--dataset",
+            dataset,
+            "--updates",
+            str(config.n_updates),
+            "--seed",
+            str(config.seed),
+        ]
+    )
     _, sha = pretrain(task, data, output, config, provenance={"command": command}, progress=not args.quiet)
     print(f"{output}: sha256 {sha}")
     return 0
@@ -195,7 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run the cells of a suite")
     p.add_argument("--all", action="store_true", help="every cell of the suite")
-    p.add_argument("--suite", default=DEFAULT_SUITE, help=f"built-in suite name or .toml path (default {DEFAULT_SUITE})")
+    p.add_argument(
+        "--suite", default=DEFAULT_SUITE, help=f"built-in suite name or .toml path (default {DEFAULT_SUITE})"
+    )
     p.add_argument("--algorithm", nargs="+", help="only these algorithms")
     p.add_argument("--optimizer", nargs="+", help="only these optimizer arms")
     p.add_argument("--task", nargs="+", help="only these tasks")
@@ -264,11 +293,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except (CliError, RegistryError, SuiteError, DatasetError, CheckpointError, PermissionError, FileNotFoundError) as exc:
+    except (
+        CliError,
+        RegistryError,
+        SuiteError,
+        DatasetError,
+        CheckpointError,
+        PermissionError,
+        FileNotFoundError,
+    ) as exc:
         message = exc.args[0] if isinstance(exc, LookupError) and exc.args else str(exc)
         print(f"adpo-bench: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("adpo-bench: interrupted; finished work is kept and running cells resume from their checkpoint",
-              file=sys.stderr)
+        print(
+            "adpo-bench: interrupted; finished work is kept and running cells resume from their checkpoint",
+            file=sys.stderr,
+        )
         return 130

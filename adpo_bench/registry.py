@@ -133,8 +133,7 @@ class Registry(Generic[T]):
             self._load(entry)
         if entry.error is not None:
             raise RegistryError(
-                f"{self.kind} plugin {name!r} from distribution {entry.distribution!r} failed to load: "
-                f"{entry.error}"
+                f"{self.kind} plugin {name!r} from distribution {entry.distribution!r} failed to load: {entry.error}"
             )
         return entry.obj  # type: ignore[no-any-return]
 

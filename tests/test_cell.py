@@ -17,8 +17,17 @@ from adpo_bench.store.layout import DONE, FAILED, PARTIAL
 
 from .helpers import tiny_cell
 
-CURVE_KEYS = {"iteration", "env_steps", "wall_time", "eval_return_mean", "eval_return_std", "success_rate",
-              "normalized_score", "n_episodes", "env_steps_per_s"}
+CURVE_KEYS = {
+    "iteration",
+    "env_steps",
+    "wall_time",
+    "eval_return_mean",
+    "eval_return_std",
+    "success_rate",
+    "normalized_score",
+    "n_episodes",
+    "env_steps_per_s",
+}
 
 
 def _numbers(rows: list[dict]) -> list[dict]:

@@ -61,11 +61,17 @@ def test_third_party_optimizer_entry_point_is_a_plugin_with_no_glue(plugin_root:
 
 
 def test_broken_plugin_is_reported_and_does_not_break_the_rest(plugin_root: Path):
-    make_distribution(plugin_root, "broken-dist", {"adpo_bench.optimizers": {"broken": "broken_dist_plugin:Opt"}},
-                      module_source="raise ImportError('no such backend')\n")
+    make_distribution(
+        plugin_root,
+        "broken-dist",
+        {"adpo_bench.optimizers": {"broken": "broken_dist_plugin:Opt"}},
+        module_source="raise ImportError('no such backend')\n",
+    )
     registry.optimizers.refresh()
     assert "broken" in registry.optimizers.names()
-    with pytest.raises(RegistryError, match=r"'broken' from distribution 'broken-dist' failed to load.*no such backend"):
+    with pytest.raises(
+        RegistryError, match=r"'broken' from distribution 'broken-dist' failed to load.*no such backend"
+    ):
         registry.optimizers.get("broken")
     assert registry.optimizers.get("adapg").__name__ == "ADAPG"
     assert "broken" in registry.optimizers.problems()
@@ -111,8 +117,12 @@ def test_in_process_registration_and_validation():
 
 
 def test_loading_is_lazy(plugin_root: Path):
-    make_distribution(plugin_root, "lazy-dist", {"adpo_bench.optimizers": {"lazy": "lazy_dist_plugin:make"}},
-                      module_source="import sys\nsys.modules[__name__].imported = True\nmake = None\n")
+    make_distribution(
+        plugin_root,
+        "lazy-dist",
+        {"adpo_bench.optimizers": {"lazy": "lazy_dist_plugin:make"}},
+        module_source="import sys\nsys.modules[__name__].imported = True\nmake = None\n",
+    )
     registry.optimizers.refresh()
     assert "lazy" in registry.optimizers.names()
     assert "lazy_dist_plugin" not in sys.modules

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import torch
 from torch import Tensor, nn
@@ -21,7 +21,17 @@ from torch import Tensor, nn
 from adpo_bench.policy.diffusion import DiffusionPolicy
 from adpo_bench.specs import TaskSpec
 
-OptimizerFactory = Callable[[str, Iterable[nn.Parameter], float], torch.optim.Optimizer]
+
+class OptimizerFactory(Protocol):
+    """``(role, params, lr, **defaults)``: the optimizer the cell's config names for ``role``.
+
+    ``defaults`` are the algorithm's reference hyperparameters for that role (e.g. DIPO's
+    eps=1e-5 for its action optimizer); the suite's hyperparameters for the arm override them.
+    """
+
+    def __call__(
+        self, role: str, params: Iterable[nn.Parameter] | Iterable[Tensor], lr: float, **defaults: Any
+    ) -> torch.optim.Optimizer: ...
 
 
 @dataclass
@@ -80,12 +90,19 @@ class Algorithm:
         raise NotImplementedError
 
     # --- optimizers ------------------------------------------------------------------------
-    def optimizer(self, role: str, params: Iterable[nn.Parameter], lr: float) -> torch.optim.Optimizer:
-        if role not in self.roles:
-            raise ValueError(f"{self.name}: optimizer role {role!r} is not among its declared roles {self.roles}")
-        opt = self.ctx.make_optimizer(role, params, lr)
+    def optimizer(self, role: str, params: Iterable[nn.Parameter], lr: float, **defaults: Any) -> torch.optim.Optimizer:
+        """The harness's optimizer for ``role``, kept for checkpoints."""
+        opt = self.transient_optimizer(role, params, lr, **defaults)
         self.optimizers[role] = opt
         return opt
+
+    def transient_optimizer(
+        self, role: str, params: Iterable[nn.Parameter] | Iterable[Tensor], lr: float, **defaults: Any
+    ) -> torch.optim.Optimizer:
+        """An optimizer for ``role`` that is not checkpointed (e.g. one per update over a fresh tensor)."""
+        if role not in self.roles:
+            raise ValueError(f"{self.name}: optimizer role {role!r} is not among its declared roles {self.roles}")
+        return self.ctx.make_optimizer(role, params, lr, **defaults)
 
     # --- checkpoints -----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -107,9 +107,7 @@ class DPPO(Algorithm):
         self._rollout.append(transition)
 
     def _log_probs(self, chains: Tensor, obs: Tensor) -> Tensor:
-        return self.policy.chain_log_prob(
-            chains, obs, self.actor_ft, min_std=self.config.min_logprob_denoising_std
-        )
+        return self.policy.chain_log_prob(chains, obs, self.actor_ft, min_std=self.config.min_logprob_denoising_std)
 
     # --- update ----------------------------------------------------------------------------
     def update(self, iteration: int) -> dict[str, float]:
@@ -157,8 +155,8 @@ class DPPO(Algorithm):
                 if iteration >= cfg.n_critic_warmup_itr:
                     self.actor_optimizer.step()
                 self.critic_optimizer.step()
-                for key, value in zip(stats, (pg_loss, v_loss, approx_kl, clipfrac), strict=True):
-                    stats[key].append(float(value.detach()) if isinstance(value, Tensor) else float(value))
+                for key, value in zip(stats, (pg_loss.item(), v_loss.item(), approx_kl, clipfrac), strict=True):
+                    stats[key].append(value)
                 if cfg.target_kl is not None and approx_kl > cfg.target_kl:
                     stop = True
                     break

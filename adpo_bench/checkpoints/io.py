@@ -94,6 +94,5 @@ def check_fits(name: str, config: DiffusionConfig, task: TaskSpec) -> None:
     actual = (config.obs_dim, config.act_dim, config.horizon)
     if actual != expected:
         raise CheckpointError(
-            f"checkpoint {name!r} has (obs_dim, act_dim, horizon) = {actual} but task {task.name!r} "
-            f"needs {expected}"
+            f"checkpoint {name!r} has (obs_dim, act_dim, horizon) = {actual} but task {task.name!r} needs {expected}"
         )

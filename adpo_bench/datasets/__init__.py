@@ -46,19 +46,31 @@ def _halfcheetah_medium(*args: Any, **kwargs: Any) -> dict[str, Any]:
 
 MAKERS: dict[str, DatasetMaker] = {
     "reach-medium": DatasetMaker(
-        "reach-medium", "adpo_bench/reach/medium-v0", "reach", _reach_medium,
+        "reach-medium",
+        "adpo_bench/reach/medium-v0",
+        "reach",
+        _reach_medium,
         "scripted medium demonstrator for the reach task (seconds)",
     ),
     "hopper-medium": DatasetMaker(
-        "hopper-medium", "adpo_bench/hopper/medium-v0", "hopper", _hopper_medium,
+        "hopper-medium",
+        "adpo_bench/hopper/medium-v0",
+        "hopper",
+        _hopper_medium,
         "1M transitions of an SB3 SAC policy stopped at return 1200 on Hopper-v5 (needs [behaviour]; ~50 min)",
     ),
     "walker2d-medium": DatasetMaker(
-        "walker2d-medium", "adpo_bench/walker2d/medium-v0", "walker2d", _walker2d_medium,
+        "walker2d-medium",
+        "adpo_bench/walker2d/medium-v0",
+        "walker2d",
+        _walker2d_medium,
         "1M transitions of an SB3 SAC policy stopped at return 1700 on Walker2d-v5 (needs [behaviour]; ~50 min)",
     ),
     "halfcheetah-medium": DatasetMaker(
-        "halfcheetah-medium", "adpo_bench/halfcheetah/medium-v0", "halfcheetah", _halfcheetah_medium,
+        "halfcheetah-medium",
+        "adpo_bench/halfcheetah/medium-v0",
+        "halfcheetah",
+        _halfcheetah_medium,
         "1M transitions of an SB3 SAC policy stopped at return 4000 on HalfCheetah-v5 (needs [behaviour]; ~50 min)",
     ),
 }

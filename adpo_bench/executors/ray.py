@@ -9,8 +9,15 @@ from adpo_bench.executors.base import Job, OnDone, run_in_process
 
 
 class RayExecutor:
-    def __init__(self, workers: int = 1, threads: int | None = None, *, address: str | None = None,
-                 num_gpus_per_cell: float = 0.0, **init_options: Any) -> None:
+    def __init__(
+        self,
+        workers: int = 1,
+        threads: int | None = None,
+        *,
+        address: str | None = None,
+        num_gpus_per_cell: float = 0.0,
+        **init_options: Any,
+    ) -> None:
         try:
             import ray
         except ImportError:

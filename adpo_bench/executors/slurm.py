@@ -11,15 +11,26 @@ from adpo_bench.executors.base import Job, OnDone, Outcome, run_in_process
 class SubmititExecutor:
     """Submit each cell as a submitit job; ``cluster`` is "slurm", "local" or "debug" (in-process)."""
 
-    def __init__(self, workers: int = 1, threads: int | None = None, *, folder: str | Path = ".submitit",
-                 cluster: str | None = None, **parameters: Any) -> None:
+    def __init__(
+        self,
+        workers: int = 1,
+        threads: int | None = None,
+        *,
+        folder: str | Path = ".submitit",
+        cluster: str | None = None,
+        **parameters: Any,
+    ) -> None:
         try:
             import submitit
         except ImportError:
             raise RuntimeError("the slurm executor needs `pip install 'adpo-bench[slurm]'`") from None
         self._executor = submitit.AutoExecutor(folder=str(folder), cluster=cluster)
-        self._executor.update_parameters(cpus_per_task=threads or 2, timeout_min=parameters.pop("timeout_min", 24 * 60),
-                                         slurm_array_parallelism=workers, **parameters)
+        self._executor.update_parameters(
+            cpus_per_task=threads or 2,
+            timeout_min=parameters.pop("timeout_min", 24 * 60),
+            slurm_array_parallelism=workers,
+            **parameters,
+        )
         self.threads = threads
 
     def run(self, jobs: list[Job], on_done: OnDone) -> None:

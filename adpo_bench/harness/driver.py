@@ -8,6 +8,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from adpo_bench.checkpoints.io import load_checkpoint
 from adpo_bench.executors.base import Executor, Job, Outcome
 from adpo_bench.harness.plan import Cell, plan
 from adpo_bench.harness.run_cell import prepare_cell
@@ -37,11 +38,27 @@ def plan_record(suite: Suite, cells: list[Cell]) -> dict[str, Any]:
         "seeds": suite.seeds,
         "metrics": {t: registry.tasks.get(t).score_metric for t in suite.tasks},
         "cells": [
-            {"cell_id": c.cell_id, "relpath": c.relpath, "algorithm": c.algorithm, "arm": c.arm,
-             "task": c.task, "seed": c.seed}
+            {
+                "cell_id": c.cell_id,
+                "relpath": c.relpath,
+                "algorithm": c.algorithm,
+                "arm": c.arm,
+                "task": c.task,
+                "seed": c.seed,
+            }
             for c in cells
         ],
     }
+
+
+def verify_checkpoints(cells: list[Cell]) -> None:
+    """Refuse to start when a checkpoint the cells need is missing or not the planned file."""
+    from adpo_bench import registry
+
+    for name in sorted({c.config["checkpoint"]["name"] for c in cells}):
+        spec = registry.checkpoints.get(name)
+        task = registry.tasks.get(spec.task)
+        load_checkpoint(spec, task)
 
 
 def run_suite(
@@ -56,6 +73,7 @@ def run_suite(
     progress: bool = True,
 ) -> RunReport:
     report = RunReport(planned=len(all_cells), selected=len(selected))
+    verify_checkpoints(selected)
     store.check_writable()
     store.write_plan(suite.name, plan_record(suite, all_cells))
     jobs = []

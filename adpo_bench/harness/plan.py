@@ -57,8 +57,13 @@ class Cell:
     @staticmethod
     def from_record(record: dict[str, Any]) -> Cell:
         return Cell(
-            record["suite"], record["algorithm"], record["arm"], record["task"], record["seed"],
-            record["config"], record["execution"],
+            record["suite"],
+            record["algorithm"],
+            record["arm"],
+            record["task"],
+            record["seed"],
+            record["config"],
+            record["execution"],
         )
 
 
@@ -69,7 +74,9 @@ def _optimizer_for_roles(suite: Suite, settings: dict[str, Any], arm_name: str, 
     if arm.roles is not None:
         unknown = [r for r in arm.roles if r not in roles]
         if unknown:
-            raise SuiteError(f"suite {suite.name!r}: arm {arm_name!r} names role(s) {unknown} the algorithm lacks {roles}")
+            raise SuiteError(
+                f"suite {suite.name!r}: arm {arm_name!r} names role(s) {unknown} the algorithm lacks {roles}"
+            )
     out = {}
     for role in roles:
         chosen = arm if arm.roles is None or role in arm.roles else baseline

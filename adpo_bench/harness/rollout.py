@@ -172,7 +172,9 @@ class EnvPool:
             length[done] = 0
         return stats
 
-    def _merge(self, parts: list[tuple[Any, StepResult]]) -> tuple[Transition, NDArray[Any], NDArray[Any], NDArray[Any]]:
+    def _merge(
+        self, parts: list[tuple[Any, StepResult]]
+    ) -> tuple[Transition, NDArray[Any], NDArray[Any], NDArray[Any]]:
         reward = np.concatenate([r[1] for _, r in parts])
         terminated = np.concatenate([r[2] for _, r in parts])
         truncated = np.concatenate([r[3] for _, r in parts])

@@ -35,10 +35,10 @@ EVAL_SEED_OFFSET = 1_000_003
 def optimizer_factory(per_role: dict[str, dict[str, Any]]) -> OptimizerFactory:
     """The harness's injection point: role → the optimizer the cell's config names for it."""
 
-    def make(role: str, params: Iterable[torch.nn.Parameter], lr: float) -> torch.optim.Optimizer:
+    def make(role: str, params: Iterable[Any], lr: float, **defaults: Any) -> torch.optim.Optimizer:
         entry = per_role[role]
         factory = registry.optimizers.get(entry["optimizer"])
-        return factory(params, lr=lr, **entry["hyperparameters"])  # type: ignore[no-any-return]
+        return factory(params, lr=lr, **{**defaults, **entry["hyperparameters"]})  # type: ignore[no-any-return]
 
     return make
 
@@ -100,11 +100,23 @@ class CellRunner:
         )
         workers = bool(cell.execution.get("env_workers", 0))
         groups = self.budget["env_groups"]
-        self.train_envs = EnvPool(self.task.make_env, self.budget["n_envs"], self.normalization,
-                                  n_groups=groups, workers=workers, device=self.device)
+        self.train_envs = EnvPool(
+            self.task.make_env,
+            self.budget["n_envs"],
+            self.normalization,
+            n_groups=groups,
+            workers=workers,
+            device=self.device,
+        )
         n_eval = self.budget["n_eval_envs"]
-        self.eval_envs = EnvPool(self.task.make_env, n_eval, self.normalization,
-                                 n_groups=groups if n_eval % groups == 0 else 1, workers=workers, device=self.device)
+        self.eval_envs = EnvPool(
+            self.task.make_env,
+            n_eval,
+            self.normalization,
+            n_groups=groups if n_eval % groups == 0 else 1,
+            workers=workers,
+            device=self.device,
+        )
         self.eval_steps = math.ceil(self.task.max_episode_steps / self.task.act_steps) + 1
         self.checkpoint_every = cell.execution.get("checkpoint_every") or self.budget["eval_every"]
 
@@ -154,8 +166,14 @@ class CellRunner:
             curve[-1].update(wall_time=progress.elapsed, env_steps_per_s=None)
             self._save(progress, curve, iterations)
 
-        bar = tqdm(total=n_iterations, initial=progress.iteration, desc=self.cell.label, leave=False,
-                   disable=not progress_bar, unit="it")
+        bar = tqdm(
+            total=n_iterations,
+            initial=progress.iteration,
+            desc=self.cell.label,
+            leave=False,
+            disable=not progress_bar,
+            unit="it",
+        )
         while progress.iteration < n_iterations:
             it = progress.iteration
             t0 = time.perf_counter()
@@ -166,17 +184,19 @@ class CellRunner:
             progress.iteration += 1
             progress.env_steps += steps_per_iteration
             progress.elapsed += t2 - t0
-            iterations.append({
-                "iteration": progress.iteration,
-                "env_steps": progress.env_steps,
-                "rollout_s": t1 - t0,
-                "update_s": t2 - t1,
-                "env_steps_per_s": steps_per_iteration / (t2 - t0),
-                "rollout_env_steps_per_s": steps_per_iteration / (t1 - t0),
-                "train_return_mean": float(np.mean(episodes.returns)) if episodes.returns else None,
-                "train_episodes": len(episodes.returns),
-                **{k: float(v) for k, v in metrics.items()},
-            })
+            iterations.append(
+                {
+                    "iteration": progress.iteration,
+                    "env_steps": progress.env_steps,
+                    "rollout_s": t1 - t0,
+                    "update_s": t2 - t1,
+                    "env_steps_per_s": steps_per_iteration / (t2 - t0),
+                    "rollout_env_steps_per_s": steps_per_iteration / (t1 - t0),
+                    "train_return_mean": float(np.mean(episodes.returns)) if episodes.returns else None,
+                    "train_episodes": len(episodes.returns),
+                    **{k: float(v) for k, v in metrics.items()},
+                }
+            )
             if progress.iteration % self.budget["eval_every"] == 0 or progress.iteration == n_iterations:
                 t3 = time.perf_counter()
                 row = self._evaluate(progress)
@@ -195,7 +215,9 @@ class CellRunner:
         return summary
 
 
-def summarize(task: TaskSpec, curve: list[dict[str, Any]], iterations: list[dict[str, Any]], progress: Progress) -> dict[str, Any]:
+def summarize(
+    task: TaskSpec, curve: list[dict[str, Any]], iterations: list[dict[str, Any]], progress: Progress
+) -> dict[str, Any]:
     last = curve[-1]
     return {
         "pretrained_return": curve[0]["eval_return_mean"],
@@ -225,12 +247,14 @@ def run_cell(cell_dir: CellDir, *, threads: int | None = None, progress_bar: boo
             summary = runner.run(progress_bar=progress_bar)
         except BaseException as exc:
             if not isinstance(exc, KeyboardInterrupt):
-                cell_dir.mark_failed({
-                    "error": f"{type(exc).__name__}: {exc}",
-                    "traceback": traceback.format_exc(),
-                    "host": platform.node(),
-                    "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                })
+                cell_dir.mark_failed(
+                    {
+                        "error": f"{type(exc).__name__}: {exc}",
+                        "traceback": traceback.format_exc(),
+                        "host": platform.node(),
+                        "time": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                    }
+                )
             raise
         finally:
             if runner is not None:

@@ -99,8 +99,10 @@ class Suite:
             "task": dict(self.task_tables.get(task, {})),
         }
         for ov in self.overrides:
-            if any(key in ov and ov[key] != value for key, value in
-                   (("algorithm", algorithm), ("task", task), ("optimizer", arm))):
+            if any(
+                key in ov and ov[key] != value
+                for key, value in (("algorithm", algorithm), ("task", task), ("optimizer", arm))
+            ):
                 continue
             out["budget"].update(ov.get("budget", {}))
             out["execution"].update(ov.get("execution", {}))
@@ -166,7 +168,9 @@ def _string_list(table: dict[str, Any], key: str, where: str) -> list[str]:
 def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise SuiteError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}")
+        raise SuiteError(
+            f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(sorted(allowed))}"
+        )
 
 
 def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
@@ -175,7 +179,9 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     head = raw.get("suite")
     if not isinstance(head, dict):
         raise SuiteError(f"{where}: missing [suite] table")
-    _check_keys(head, {"name", "description", "tasks", "algorithms", "optimizers", "baseline", "seeds"}, f"{where} [suite]")
+    _check_keys(
+        head, {"name", "description", "tasks", "algorithms", "optimizers", "baseline", "seeds"}, f"{where} [suite]"
+    )
     name = _require(head, "name", str, f"{where} [suite]")
     seeds_raw = head.get("seeds", 3)
     if isinstance(seeds_raw, int) and seeds_raw > 0:
@@ -201,8 +207,11 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     if not isinstance(overrides, list):
         raise SuiteError(f"{where}: 'overrides' must be an array of tables ([[overrides]])")
     for i, ov in enumerate(overrides):
-        _check_keys(ov, {"algorithm", "task", "optimizer", "budget", "execution", "optimizers", "algorithms", "tasks"},
-                    f"{where} overrides[{i}]")
+        _check_keys(
+            ov,
+            {"algorithm", "task", "optimizer", "budget", "execution", "optimizers", "algorithms", "tasks"},
+            f"{where} overrides[{i}]",
+        )
     suite = Suite(
         name=name,
         description=str(head.get("description", "")),

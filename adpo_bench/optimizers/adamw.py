@@ -11,14 +11,14 @@ from torch import Tensor
 
 def adamw(params: Iterable[Tensor] | Iterable[dict[str, Any]], **hyperparameters: Any) -> torch.optim.AdamW:
     """``torch.optim.AdamW`` with ``fused=True`` unless the caller chose ``fused`` or ``foreach``."""
-    params = list(params)
+    groups: list[Any] = list(params)
     if "fused" not in hyperparameters and "foreach" not in hyperparameters:
-        hyperparameters["fused"] = _fused_supported(params)
-    return torch.optim.AdamW(params, **hyperparameters)
+        hyperparameters["fused"] = _fused_supported(groups)
+    return torch.optim.AdamW(groups, **hyperparameters)
 
 
-def _fused_supported(params: list[Any]) -> bool:
-    tensors = [t for p in params for t in (p["params"] if isinstance(p, dict) else [p])]
+def _fused_supported(groups: list[Any]) -> bool:
+    tensors = [t for p in groups for t in (p["params"] if isinstance(p, dict) else [p])]
     return bool(tensors) and all(
         t.is_floating_point() and t.device.type in ("cpu", "cuda", "mps", "xpu") for t in tensors
     )

@@ -73,6 +73,7 @@ class ADAPG(torch.optim.Optimizer):
             bias_correction=bias_correction,
         )
         super().__init__(params, defaults)
+        self._work: dict[Tensor, tuple[Tensor, Tensor]] = {}
 
     @torch.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:  # type: ignore[override]
@@ -100,37 +101,54 @@ class ADAPG(torch.optim.Optimizer):
                 self._step_bucket(group, params, step)
         return loss
 
+    def _scratch(self, params: list[Tensor]) -> tuple[list[Tensor], list[Tensor]]:
+        """Two work tensors per parameter, kept between steps: fresh allocations cost more than the math."""
+        out_a, out_b = [], []
+        for p in params:
+            pair = self._work.get(p)
+            if pair is None or pair[0].shape != p.shape:
+                pair = (torch.empty_like(p), torch.empty_like(p))
+                self._work[p] = pair
+            out_a.append(pair[0])
+            out_b.append(pair[1])
+        return out_a, out_b
+
     def _step_bucket(self, group: dict[str, Any], params: list[Tensor], step: int) -> None:
         lr = float(group["lr"])
         beta1, beta2 = group["betas"]
         lam, omega, eps = group["lam"], group["omega"], group["eps"]
         weight_decay = group["weight_decay"]
-        grads = [p.grad for p in params]
+        grads = [p.grad for p in params if p.grad is not None]
         states = [self.state[p] for p in params]
         ms = [s["exp_avg"] for s in states]
         vs = [s["exp_avg_sq"] for s in states]
         hs = [s["h_prev"] for s in states]
+        direction, denom = self._scratch(params)
 
         torch._foreach_lerp_(ms, grads, 1.0 - beta1)
         torch._foreach_mul_(vs, beta2)
         torch._foreach_addcmul_(vs, grads, grads, value=1.0 - beta2)
 
-        denom = torch._foreach_sqrt(vs)
-        m_used: list[Tensor] | tuple[Tensor, ...] = ms
+        torch._foreach_copy_(denom, vs)
+        torch._foreach_sqrt_(denom)
+        torch._foreach_copy_(direction, grads)
         if group["bias_correction"]:
             torch._foreach_div_(denom, math.sqrt(1.0 - beta2**step))
-            m_used = torch._foreach_div(ms, 1.0 - beta1**step)
+            torch._foreach_lerp_(direction, torch._foreach_div(ms, 1.0 - beta1**step), lam)
+        else:
+            torch._foreach_lerp_(direction, ms, lam)  # (1 − lam)·g + lam·m
         torch._foreach_add_(denom, eps)
 
-        # h = θ·(1 − lr·wd) − lr·((1 − lam)·g + lam·m)/(√v + eps), built in place.
-        h = torch._foreach_lerp(grads, m_used, lam)
-        torch._foreach_div_(h, denom)
-        torch._foreach_mul_(h, -lr)
-        torch._foreach_add_(h, params, alpha=1.0 - lr * weight_decay)
-
+        # θ becomes h = θ·(1 − lr·wd) − lr·direction/(√v + eps), in place.
+        if weight_decay != 0.0:
+            torch._foreach_mul_(params, 1.0 - lr * weight_decay)
+        torch._foreach_addcdiv_(params, direction, denom, value=-lr)
         if omega == 1.0:
-            torch._foreach_copy_(params, h)
-        else:
-            torch._foreach_lerp_(hs, h, omega)  # h_prev + omega·(h − h_prev)
-            torch._foreach_copy_(params, hs)
-        torch._foreach_copy_(hs, h)
+            torch._foreach_copy_(hs, params)
+            return
+        # θ ← omega·h + (1 − omega)·h_prev and h_prev ← h: keep h in the work tensor, then swap the two.
+        torch._foreach_copy_(direction, params)
+        torch._foreach_lerp_(params, hs, 1.0 - omega)
+        for p, state, h in zip(params, states, direction, strict=True):
+            self._work[p] = (state["h_prev"], self._work[p][1])
+            state["h_prev"] = h

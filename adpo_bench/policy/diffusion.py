@@ -136,7 +136,7 @@ class DiffusionPolicy(nn.Module):
         batch = obs.shape[0]
         shape = (batch, self.config.horizon, self.config.act_dim)
         x = torch.randn(shape, device=obs.device).clamp_(-randn_clip, randn_clip)
-        chain = [] if record_last else None
+        chain: list[Tensor] | None = [] if record_last else None
         for t in range(self.denoising_steps - 1, -1, -1):
             if chain is not None and t < record_last:
                 chain.append(x)

@@ -63,6 +63,7 @@ class SinusoidalTimeEmbedding(nn.Module):
         super().__init__()
         half = dim // 2
         scale = math.log(10000) / (half - 1)
+        self.freqs: Tensor
         self.register_buffer("freqs", torch.exp(torch.arange(half) * -scale), persistent=False)
 
     def forward(self, t: Tensor) -> Tensor:

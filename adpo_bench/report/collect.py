@@ -49,7 +49,9 @@ class SuiteResults:
         return [c for c in self.cells if all(getattr(c, k) == v for k, v in match.items())]
 
     def scores(self, task: str, algorithm: str, arm: str, kind: str = "final") -> list[float]:
-        return [getattr(c, kind) for c in sorted(self.select(task=task, algorithm=algorithm, arm=arm), key=lambda c: c.seed)]
+        return [
+            getattr(c, kind) for c in sorted(self.select(task=task, algorithm=algorithm, arm=arm), key=lambda c: c.seed)
+        ]
 
 
 def metric_value(row: dict[str, Any], metric: str) -> float:

@@ -44,27 +44,41 @@ def _markdown_table(header: list[str], rows: list[list[str]]) -> str:
 def _verdict_text(cell: VerdictCell) -> str:
     if cell.verdict is None:
         return "no data"
-    return f"**{cell.verdict.label}** ({cell.verdict.statistic_text()}, n={cell.verdict.n_candidate}v{cell.verdict.n_baseline})"
+    v = cell.verdict
+    return f"**{v.label}** ({v.statistic_text()}, n={v.n_candidate}v{v.n_baseline})"
 
 
 def verdict_rows(cells: list[VerdictCell]) -> list[dict[str, Any]]:
     rows = []
     for c in cells:
         v = c.verdict
-        rows.append({
-            "arm": c.arm, "task": c.task, "algorithm": c.algorithm,
-            **({"label": "no data"} if v is None else {k: val for k, val in v.as_dict().items()}),
-        })
+        rows.append(
+            {
+                "arm": c.arm,
+                "task": c.task,
+                "algorithm": c.algorithm,
+                **({"label": "no data"} if v is None else {k: val for k, val in v.as_dict().items()}),
+            }
+        )
     return rows
 
 
 def score_rows(results: SuiteResults) -> list[dict[str, Any]]:
     return [
         {
-            "task": c.task, "algorithm": c.algorithm, "arm": c.arm, "seed": c.seed, "cell_id": c.cell_id,
-            "metric": c.metric, "final": c.final, "auc": c.auc, "pretrained": c.pretrained,
-            "pretrained_return": c.returns[0], "final_return": c.returns[-1],
-            "env_steps": c.steps[-1], "wall_time_s": c.summary.get("wall_time_s"),
+            "task": c.task,
+            "algorithm": c.algorithm,
+            "arm": c.arm,
+            "seed": c.seed,
+            "cell_id": c.cell_id,
+            "metric": c.metric,
+            "final": c.final,
+            "auc": c.auc,
+            "pretrained": c.pretrained,
+            "pretrained_return": c.returns[0],
+            "final_return": c.returns[-1],
+            "env_steps": c.steps[-1],
+            "wall_time_s": c.summary.get("wall_time_s"),
             "mean_env_steps_per_s": c.summary.get("mean_env_steps_per_s"),
         }
         for c in sorted(results.cells, key=lambda c: (c.task, c.algorithm, c.arm, c.seed))
@@ -91,9 +105,18 @@ def render_markdown(results: SuiteResults, cells: list[VerdictCell], ranked: lis
     for arm in [a for a in results.arms if a != results.baseline]:
         parts += [f"## Verdicts: `{arm}` against `{results.baseline}`", ""]
         header = ["task", *[column_name(a, arm) for a in algorithms]]
-        rows = [[task, *[_verdict_text(c) for a in algorithms for c in cells
-                         if c.arm == arm and c.task == task and c.algorithm == a]]
-                for task in results.tasks]
+        rows = [
+            [
+                task,
+                *[
+                    _verdict_text(c)
+                    for a in algorithms
+                    for c in cells
+                    if c.arm == arm and c.task == task and c.algorithm == a
+                ],
+            ]
+            for task in results.tasks
+        ]
         parts += [_markdown_table(header, rows), ""]
     parts += ["## Rankings", ""]
     for task in results.tasks:
@@ -101,13 +124,31 @@ def render_markdown(results: SuiteResults, cells: list[VerdictCell], ranked: lis
         if not task_rows:
             continue
         parts += [f"### {task}", ""]
-        parts.append(_markdown_table(
-            ["rank", "method", "final score [95% CI]", "AUC", "pre-trained", "return: pre-trained → final", "seeds"],
-            [[str(r["rank"]), r["method"], f"{r['final_mean']:.3f} [{r['final_ci_low']:.3f}, {r['final_ci_high']:.3f}]",
-              f"{r['auc_mean']:.3f}", f"{r['pretrained_mean']:.3f}",
-              f"{r['pretrained_return_mean']:.1f} → {r['final_return_mean']:.1f}", str(r["seeds"])]
-             for r in task_rows],
-        ))
+        parts.append(
+            _markdown_table(
+                [
+                    "rank",
+                    "method",
+                    "final score [95% CI]",
+                    "AUC",
+                    "pre-trained",
+                    "return: pre-trained → final",
+                    "seeds",
+                ],
+                [
+                    [
+                        str(r["rank"]),
+                        r["method"],
+                        f"{r['final_mean']:.3f} [{r['final_ci_low']:.3f}, {r['final_ci_high']:.3f}]",
+                        f"{r['auc_mean']:.3f}",
+                        f"{r['pretrained_mean']:.3f}",
+                        f"{r['pretrained_return_mean']:.1f} → {r['final_return_mean']:.1f}",
+                        str(r["seeds"]),
+                    ]
+                    for r in task_rows
+                ],
+            )
+        )
         parts += ["", f"![{task}](curves/{task}.png)", ""]
     parts += ["Every number: `scores.csv` (per cell), `rankings.csv`, `verdicts.csv`.", ""]
     return "\n".join(parts)

@@ -60,15 +60,16 @@ def mean_ci(values: list[float], seed: int = 0) -> tuple[float, float, float]:
     mean = float(np.mean(values))
     if len(values) < 2 or np.ptp(values) == 0:
         return mean, mean, mean
-    res = scipy_stats.bootstrap((np.asarray(values),), np.mean, n_resamples=CI_RESAMPLES, method="percentile",
-                                rng=np.random.default_rng(seed))
+    res = scipy_stats.bootstrap(
+        (np.asarray(values),), np.mean, n_resamples=CI_RESAMPLES, method="percentile", rng=np.random.default_rng(seed)
+    )
     return mean, float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def rankings(results: SuiteResults) -> list[dict[str, Any]]:
     rows = []
     for task in results.tasks:
-        task_rows = []
+        task_rows: list[dict[str, Any]] = []
         for algorithm in ordered_algorithms(results.algorithms):
             for arm in results.arms:
                 cells = results.select(task=task, algorithm=algorithm, arm=arm)
@@ -76,21 +77,23 @@ def rankings(results: SuiteResults) -> list[dict[str, Any]]:
                     continue
                 finals = [c.final for c in sorted(cells, key=lambda c: c.seed)]
                 mean, low, high = mean_ci(finals)
-                task_rows.append({
-                    "task": task,
-                    "method": f"{algorithm}+{arm}",
-                    "algorithm": algorithm,
-                    "arm": arm,
-                    "metric": results.metrics[task],
-                    "final_mean": mean,
-                    "final_ci_low": low,
-                    "final_ci_high": high,
-                    "auc_mean": float(np.mean([c.auc for c in cells])),
-                    "pretrained_mean": float(np.mean([c.pretrained for c in cells])),
-                    "final_return_mean": float(np.mean([c.returns[-1] for c in cells])),
-                    "pretrained_return_mean": float(np.mean([c.returns[0] for c in cells])),
-                    "seeds": len(cells),
-                })
+                task_rows.append(
+                    {
+                        "task": task,
+                        "method": f"{algorithm}+{arm}",
+                        "algorithm": algorithm,
+                        "arm": arm,
+                        "metric": results.metrics[task],
+                        "final_mean": mean,
+                        "final_ci_low": low,
+                        "final_ci_high": high,
+                        "auc_mean": float(np.mean([c.auc for c in cells])),
+                        "pretrained_mean": float(np.mean([c.pretrained for c in cells])),
+                        "final_return_mean": float(np.mean([c.returns[-1] for c in cells])),
+                        "pretrained_return_mean": float(np.mean([c.returns[0] for c in cells])),
+                        "seeds": len(cells),
+                    }
+                )
         task_rows.sort(key=lambda r: (-r["final_mean"], r["method"]))
         for rank, row in enumerate(task_rows, start=1):
             rows.append({"rank": rank, **row})

@@ -80,9 +80,7 @@ def aggregate_iqm(
 ) -> tuple[float, float, float]:
     """``(point, ci_low, ci_high)`` of the IQM over all runs of all tasks, stratified bootstrap CI."""
     samples = _task_samples(scores_by_task)
-    low, high = stratified_bootstrap_ci(
-        samples, _pooled_iqm, confidence=confidence, n_resamples=n_resamples, seed=seed
-    )
+    low, high = stratified_bootstrap_ci(samples, _pooled_iqm, confidence=confidence, n_resamples=n_resamples, seed=seed)
     return _pooled_iqm(samples), low, high
 
 

@@ -115,7 +115,9 @@ class CellDir:
         return read_json(self.failed_json) if self.failed_json.exists() else None
 
     # --- checkpoints -----------------------------------------------------------------------
-    def save_checkpoint(self, state: dict[str, Any], curve: list[dict[str, Any]], iterations: list[dict[str, Any]]) -> None:
+    def save_checkpoint(
+        self, state: dict[str, Any], curve: list[dict[str, Any]], iterations: list[dict[str, Any]]
+    ) -> None:
         """Persist ``state`` with every row so far, then append the rows the files lack."""
         state = {**state, "curve": curve, "iterations": iterations}
         buffer = io.BytesIO()

@@ -85,9 +85,13 @@ class ChunkedVectorEnv(gym.vector.VectorEnv):  # type: ignore[misc]
     act_dim: int
     act_steps: int
 
+    _pending_actions: NDArray[Any] | None = None
+
     def step_async(self, actions: NDArray[Any]) -> None:
         self._pending_actions = actions
 
     def step_wait(self) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
+        if self._pending_actions is None:
+            raise RuntimeError("step_wait called without step_async")
         actions, self._pending_actions = self._pending_actions, None
         return self.step(actions)  # type: ignore[no-any-return]

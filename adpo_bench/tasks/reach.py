@@ -82,7 +82,9 @@ class ReachVectorEnv(ChunkedVectorEnv):
         self._reset_envs(np.ones(self.num_envs, dtype=bool))
         return self._obs(), {}
 
-    def step(self, actions: NDArray[Any]) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
+    def step(
+        self, actions: NDArray[Any]
+    ) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
         actions = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
         reward = np.zeros(self.num_envs)
         for k in range(self.act_steps):

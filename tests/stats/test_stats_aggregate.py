@@ -54,9 +54,7 @@ def test_stratified_bootstrap_is_reproducible_and_seed_dependent() -> None:
     scores = _scores()
     first = stratified_bootstrap_ci(scores, _grand_mean, n_resamples=500, seed=3)
     assert first == stratified_bootstrap_ci(scores, _grand_mean, n_resamples=500, seed=3)
-    assert first == stratified_bootstrap_ci(
-        dict(reversed(scores.items())), _grand_mean, n_resamples=500, seed=3
-    )
+    assert first == stratified_bootstrap_ci(dict(reversed(scores.items())), _grand_mean, n_resamples=500, seed=3)
     assert first != stratified_bootstrap_ci(scores, _grand_mean, n_resamples=500, seed=4)
 
 
