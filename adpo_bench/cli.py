@@ -42,12 +42,12 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 # --- run -----------------------------------------------------------------------------------
-def _executor(args: argparse.Namespace) -> Executor:
+def _executor(args: argparse.Namespace, workers: int) -> Executor:
     from adpo_bench import registry
 
     factory = registry.executors.get(args.executor)
     options = dict(opt.split("=", 1) for opt in args.executor_option)
-    return factory(workers=args.workers, threads=args.threads, **options)
+    return factory(workers=workers, threads=args.threads, **options)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -60,13 +60,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     filters = (args.algorithm, args.optimizer, args.task, args.seeds)
     if not args.all and not any(filters):
         raise CliError("nothing selected: pass --all, or --algorithm/--optimizer/--task/--seeds to pick cells")
-    if args.workers < 1:
-        raise CliError(f"--workers must be >= 1, got {args.workers}")
     suite = load_suite(args.suite)
+    workers = args.workers if args.workers is not None else int(suite.execution["workers"])
+    if workers < 1:
+        raise CliError(f"--workers must be >= 1, got {workers}")
     cells = plan(suite)
     chosen = select(cells, algorithms=args.algorithm, arms=args.optimizer, tasks=args.task, seeds=args.seeds)
     store = ResultStore(_results(args))
-    executor = _executor(args)
+    executor = _executor(args, workers)
     report = run_suite(
         suite,
         store,
@@ -189,7 +190,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     dataset = args.dataset or task.dataset
     if dataset is None:
         raise CliError(f"task {args.task!r} names no data set; pass --dataset")
-    data = load_transitions(dataset, root=args.root)
+    data = load_transitions(dataset, root=args.root, download=args.download)
     overrides = {"n_updates": args.updates, "seed": args.seed}
     config = config_for(task, **{k: v for k, v in overrides.items() if v is not None})
     output = Path(args.output or f"{args.task}-pretrained.safetensors")
@@ -208,6 +209,25 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     )
     _, sha = pretrain(task, data, output, config, provenance={"command": command}, progress=not args.quiet)
     print(f"{output}: sha256 {sha}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    from adpo_bench.harness.evaluate import evaluate_checkpoint
+
+    torch.set_num_threads(args.threads)
+    result = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed)
+    normalized = result["normalized_score"]
+    extra = f", normalised {100 * normalized:.1f}" if normalized is not None else ""
+    if result["success_rate"] is not None:
+        extra += f", success {result['success_rate']:.2f}"
+    print(
+        f"{result['checkpoint']} on {result['task']}: return {result['return_mean']:.1f} ± "
+        f"{result['return_std']:.1f} over {result['episodes']} episodes (mean length "
+        f"{result['episode_length_mean']:.0f}){extra}"
+    )
     return 0
 
 
@@ -230,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", nargs="+", help="only these tasks")
     p.add_argument("--seeds", nargs="+", type=int, help="only these seeds")
     p.add_argument("--results", help=f"result store (default ${RESULTS_ENV} or ./results)")
-    p.add_argument("--workers", type=int, default=1, help="cells run at once (default 1)")
+    p.add_argument("--workers", type=int, help="cells run at once (default: the suite's execution.workers, else 1)")
     p.add_argument("--threads", type=int, help="torch threads per cell (default 1)")
     p.add_argument("--executor", default="local", help="executor plugin (local, slurm, ray, …)")
     p.add_argument("--executor-option", action="append", default=[], metavar="KEY=VALUE")
@@ -271,9 +291,17 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--root")
     q.set_defaults(func=cmd_data_list)
 
+    p = sub.add_parser("evaluate", help="evaluate a registered checkpoint as it is")
+    p.add_argument("checkpoint")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.set_defaults(func=cmd_evaluate)
+
     p = sub.add_parser("pretrain", help="pre-train a diffusion policy on a data set by behaviour cloning")
     p.add_argument("task")
-    p.add_argument("--dataset", help="data set id (default: the task's)")
+    p.add_argument("--dataset", help="data set id (default: the task's), e.g. mujoco/hopper/medium-v0")
+    p.add_argument("--download", action="store_true", help="fetch the data set from Minari's remote if missing")
     p.add_argument("--root", help="data root")
     p.add_argument("--updates", type=int, help="gradient updates (default: the task's)")
     p.add_argument("--seed", type=int)

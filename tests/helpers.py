@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from adpo_bench.harness.plan import Cell, plan, select
 from adpo_bench.harness.run_cell import prepare_cell
@@ -32,6 +33,43 @@ batch_size = 40
 update_epochs = 2
 """
 
+# fields of a cell's curve and iteration rows that legitimately differ between identical runs
+TIMING = {"wall_time", "env_steps_per_s", "rollout_s", "update_s", "rollout_env_steps_per_s"}
+
+
+def algorithm_suite(algorithm: str, params: str) -> str:
+    """A one-seed suite of ``algorithm`` (its parameters the TOML lines ``params``) on reach, both arms;
+    ``n_iterations`` stays a format field for :func:`write_suite`."""
+    return f"""
+[suite]
+name = "tiny-{algorithm}"
+tasks = ["reach"]
+algorithms = ["{algorithm}"]
+optimizers = ["adamw", "adapg"]
+seeds = [0]
+
+[budget]
+n_iterations = {{n_iterations}}
+n_envs = 8
+n_steps = 10
+eval_every = 2
+n_eval_envs = 8
+
+[optimizers.adamw]
+weight_decay = 0.0
+
+[optimizers.adapg]
+lam = 0.9
+
+[algorithms.{algorithm}]
+{params}
+"""
+
+
+def without_timing(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows without wall-clock fields, which legitimately differ between runs."""
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
 
 def write_suite(folder: Path, n_iterations: int = 4, text: str = TINY_SUITE) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
@@ -40,8 +78,10 @@ def write_suite(folder: Path, n_iterations: int = 4, text: str = TINY_SUITE) -> 
     return path
 
 
-def tiny_cell(folder: Path, n_iterations: int = 4, arm: str = "adapg", seed: int = 0) -> tuple[Cell, CellDir]:
-    suite = load_suite(str(write_suite(folder, n_iterations)))
+def tiny_cell(
+    folder: Path, n_iterations: int = 4, arm: str = "adapg", seed: int = 0, text: str = TINY_SUITE
+) -> tuple[Cell, CellDir]:
+    suite = load_suite(str(write_suite(folder, n_iterations, text)))
     (cell,) = select(plan(suite), arms=[arm], seeds=[seed])
     cell_dir = ResultStore(folder / "results").cell_dir(suite.name, cell.relpath)
     prepare_cell(cell_dir, cell)

@@ -84,8 +84,9 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path: Path):
     recorded = cell_dir.curve()
     assert 0 < len(recorded) < 5
 
-    run_cell(cell_dir)
+    summary = run_cell(cell_dir)
     assert cell_dir.status() == DONE
+    assert [r["exact"] for r in summary["resumes"]] == [True]
     assert _numbers(cell_dir.curve()) == _numbers(reference.curve())
     assert _numbers(cell_dir.iterations()) == _numbers(reference.iterations())
     assert cell_dir.curve()[: len(recorded)] == recorded  # nothing recorded before the kill was lost

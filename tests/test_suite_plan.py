@@ -99,3 +99,33 @@ def test_invalid_toml_file(tmp_path):
         load_suite(str(bad))
     with pytest.raises(SuiteError, match="unknown suite"):
         load_suite("no-such-suite")
+
+
+def test_a_sweep_makes_one_arm_per_value_and_keeps_overrides_of_the_swept_arm():
+    raw = _raw(
+        sweep={"arm": "adapg", "parameter": "eps", "values": [1e-8, 1e-11]},
+        overrides=[{"task": "reach", "optimizers": {"adapg": {"omega": 1.4}}}],
+    )
+    suite = parse_suite(raw)
+    assert suite.arms == ["adamw", "adapg-eps1e-08", "adapg-eps1e-11"]
+    assert suite.sweep == {
+        "arm": "adapg",
+        "parameter": "eps",
+        "arms": {"adapg-eps1e-08": 1e-8, "adapg-eps1e-11": 1e-11},
+    }
+    cells = [c for c in plan(suite) if c.seed == 0]
+    actor = {c.arm: c.config["optimizers"]["actor"] for c in cells}
+    assert actor["adapg-eps1e-08"] == {"optimizer": "adapg", "hyperparameters": {"eps": 1e-8, "omega": 1.4}}
+    assert actor["adapg-eps1e-11"]["hyperparameters"]["eps"] == 1e-11
+    assert actor["adamw"]["optimizer"] == "adamw"
+
+
+def test_a_sweep_may_not_be_overridden_on_its_own_parameter():
+    raw = _raw(
+        sweep={"arm": "adapg", "parameter": "omega", "values": [0.8, 1.2]},
+        overrides=[{"task": "reach", "optimizers": {"adapg": {"omega": 1.4}}}],
+    )
+    with pytest.raises(SuiteError, match="swept parameter 'omega'"):
+        parse_suite(raw)
+    with pytest.raises(SuiteError, match="non-baseline"):
+        parse_suite(_raw(sweep={"arm": "adamw", "parameter": "lr", "values": [1e-3]}))

@@ -1,7 +1,9 @@
-"""Pieces several algorithms share: reward scaling, advantage estimation, target networks."""
+"""Pieces several algorithms share: reward scaling, advantage estimation, target networks, the
+replay schedule, optimizer steps and per-update metrics."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
@@ -83,3 +85,38 @@ def batched(fn: Any, *tensors: Tensor, batch_size: int) -> Tensor:
     n = tensors[0].shape[0]
     with torch.no_grad():
         return torch.cat([fn(*(t[i : i + batch_size] for t in tensors)) for i in range(0, n, batch_size)])
+
+
+def grad_steps_per_iteration(n_steps: int, n_envs: int, batch_size: int, replay_ratio: float) -> int:
+    """The reference's ``int(n_steps·n_envs / batch_size · replay_ratio)``, at least 1.
+
+    ``replay_ratio`` may be fractional (e.g. 2.4): the floor tolerates the rounding error of a
+    product that is a whole number in exact arithmetic.
+    """
+    return max(1, math.floor(n_steps * n_envs * replay_ratio / batch_size + 1e-9))
+
+
+def gradient_step(
+    optimizer: torch.optim.Optimizer,
+    loss: Tensor,
+    module: nn.Module | None = None,
+    max_grad_norm: float | None = None,
+) -> Tensor:
+    """One step of ``optimizer`` on ``loss``; returns the loss, detached.
+
+    With ``max_grad_norm``, ``module``'s gradient is first clipped to that total norm.
+    """
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if max_grad_norm is not None:
+        if module is None:
+            raise ValueError("gradient_step: max_grad_norm needs the module whose gradient it clips")
+        torch.nn.utils.clip_grad_norm_(module.parameters(), max_grad_norm)
+    optimizer.step()
+    return loss.detach()
+
+
+def mean_metrics(series: dict[str, list[Tensor]]) -> dict[str, float]:
+    """The mean of each non-empty series, in order; a series that stayed empty (e.g. actor losses
+    during the critic warm-up) leaves its key out."""
+    return {key: float(torch.stack(values).mean()) for key, values in series.items() if values}

@@ -3,7 +3,8 @@
 It holds the last ``capacity_steps`` vector steps of ``n_envs`` envs, i.e. up to
 ``capacity_steps · n_envs`` transitions, in (step, env) layout so that time order survives for
 algorithms that need it (DAWR's TD(λ)). ``sample`` draws transitions uniformly; its state
-(filled part and write position) goes into checkpoints.
+(filled part and write position) goes into checkpoints, through :class:`ReplayAlgorithm` for
+the algorithms that keep one.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from adpo_bench.algorithms.base import Transition
+from adpo_bench.algorithms.base import Algorithm, Transition
 
 FIELDS = ("obs", "actions", "reward", "terminated", "truncated", "next_obs")
 
@@ -75,6 +76,10 @@ class ReplayBuffer:
     def gather(self, steps: Tensor, envs: Tensor) -> dict[str, Tensor]:
         return {k: v[steps, envs] for k, v in self.data.items()}
 
+    def write(self, field: str, steps: Tensor, envs: Tensor, values: Tensor) -> None:
+        """Overwrite ``field`` of the stored transitions at (``steps``, ``envs``), e.g. DIPO's guided actions."""
+        self.data[field][steps, envs] = values
+
     def ordered(self) -> dict[str, Tensor]:
         """The filled part in time order, each (size, n_envs, …); oldest step first."""
         if self.size < self.capacity:
@@ -83,11 +88,27 @@ class ReplayBuffer:
         return {k: v[order.to(v.device)] for k, v in self.data.items()}
 
     def state_dict(self) -> dict[str, Any]:
-        return {"ordered": self.ordered(), "size": self.size}
+        """The filled rows as they lie in memory, with the write position: sampling resumes identically."""
+        return {"rows": {k: v[: self.size] for k, v in self.data.items()}, "size": self.size, "position": self.position}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         size = int(state["size"])
         for key in FIELDS:
-            self.data[key][:size] = state["ordered"][key].to(self.data[key].device)
+            self.data[key][:size] = state["rows"][key].to(self.data[key].device)
         self.size = size
-        self.position = size % self.capacity
+        self.position = int(state["position"])
+
+
+class ReplayAlgorithm(Algorithm):
+    """An algorithm that stores every observed vector step in ``self.buffer``, which its checkpoints carry."""
+
+    buffer: ReplayBuffer
+
+    def observe(self, transition: Transition) -> None:
+        self.buffer.add(transition)
+
+    def extra_state(self) -> dict[str, Any]:
+        return {"buffer": self.buffer.state_dict()}
+
+    def load_extra_state(self, state: dict[str, Any]) -> None:
+        self.buffer.load_state_dict(state["buffer"])

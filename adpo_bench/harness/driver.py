@@ -37,6 +37,7 @@ def plan_record(suite: Suite, cells: list[Cell]) -> dict[str, Any]:
         "algorithms": suite.algorithms,
         "seeds": suite.seeds,
         "metrics": {t: registry.tasks.get(t).score_metric for t in suite.tasks},
+        "sweep": suite.sweep,
         "cells": [
             {
                 "cell_id": c.cell_id,

@@ -14,14 +14,23 @@ import multiprocessing as mp
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from adpo_bench.algorithms.base import Algorithm, Transition
+from adpo_bench.algorithms.base import Transition
 from adpo_bench.tasks.base import Normalization
+
+
+class Actor(Protocol):
+    def act(self, obs: torch.Tensor, *, deterministic: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]: ...
+
+
+class Learner(Actor, Protocol):
+    def observe(self, transition: Transition) -> None: ...
+
 
 StepResult = tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]
 
@@ -40,6 +49,12 @@ class InProcessGroup:
     def step_wait(self) -> StepResult:
         return self.env.step_wait()  # type: ignore[no-any-return]
 
+    def get_state(self) -> dict[str, Any]:
+        return self.env.get_state()  # type: ignore[no-any-return]
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.env.set_state(state)
+
     def close(self) -> None:
         self.env.close()
 
@@ -54,6 +69,11 @@ def _worker(conn: Any, make_env: Callable[..., Any], n_envs: int, normalization:
                 conn.send(("ok", env.reset(seed=data)[0]))
             elif command == "step":
                 conn.send(("ok", env.step(data)))
+            elif command == "get_state":
+                conn.send(("ok", env.get_state()))
+            elif command == "set_state":
+                env.set_state(data)
+                conn.send(("ok", None))
             elif command == "close":
                 break
     except Exception:
@@ -91,6 +111,14 @@ class WorkerGroup:
     def step_wait(self) -> StepResult:
         return self._receive()  # type: ignore[no-any-return]
 
+    def get_state(self) -> dict[str, Any]:
+        self._conn.send(("get_state", None))
+        return self._receive()  # type: ignore[no-any-return]
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self._conn.send(("set_state", state))
+        self._receive()
+
     def close(self) -> None:
         if self._process.is_alive():
             try:
@@ -105,7 +133,7 @@ class WorkerGroup:
 @dataclass
 class EpisodeStats:
     returns: list[float] = field(default_factory=list)
-    lengths: list[int] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)  # in env steps
     successes: list[bool] = field(default_factory=list)
 
 
@@ -130,6 +158,9 @@ class EnvPool:
         self.n_envs = n_envs
         self.per_group = per_group
         self.device = device or torch.device("cpu")
+        self._obs: list[NDArray[np.float32]] | None = None
+        self._running_return = np.zeros(n_envs)
+        self._running_length = np.zeros(n_envs, dtype=np.int64)
 
     def close(self) -> None:
         for group in self.groups:
@@ -138,18 +169,48 @@ class EnvPool:
     def _reset(self, seed: int) -> list[NDArray[np.float32]]:
         return [g.reset(seed + i * self.per_group) for i, g in enumerate(self.groups)]
 
-    def _act(self, algo: Algorithm, obs: NDArray[np.float32], deterministic: bool) -> tuple[Any, ...]:
+    def reset(self, seed: int) -> None:
+        """Start fresh episodes in every env; ``collect`` continues from wherever the envs are."""
+        self._obs = self._reset(seed)
+        self._running_return[:] = 0.0
+        self._running_length[:] = 0
+
+    def state(self) -> dict[str, Any] | None:
+        """Everything needed to continue the current episodes exactly, or None if the task cannot save it."""
+        if self._obs is None:
+            return None
+        try:
+            envs = [g.get_state() for g in self.groups]
+        except NotImplementedError:
+            return None
+        return {
+            "envs": envs,
+            "obs": list(self._obs),
+            "running_return": self._running_return.copy(),
+            "running_length": self._running_length.copy(),
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self._reset(0)  # a reset first: wrappers refuse to step an env that was never reset
+        for group, env_state in zip(self.groups, state["envs"], strict=True):
+            group.set_state(env_state)
+        self._obs = [np.asarray(o, dtype=np.float32) for o in state["obs"]]
+        self._running_return[:] = state["running_return"]
+        self._running_length[:] = state["running_length"]
+
+    def _act(self, algo: Actor, obs: NDArray[np.float32], deterministic: bool) -> tuple[Any, ...]:
         obs_t = torch.from_numpy(obs).to(self.device)
         actions, extras = algo.act(obs_t, deterministic=deterministic)
         return obs_t, actions, extras
 
-    def collect(self, algo: Algorithm, n_steps: int, seed: int) -> EpisodeStats:
-        """Reset with ``seed``, run ``n_steps`` vector steps, hand each one to ``algo.observe``."""
+    def collect(self, algo: Learner, n_steps: int) -> EpisodeStats:
+        """Run ``n_steps`` vector steps from the envs' current state, handing each to ``algo.observe``."""
+        if self._obs is None:
+            raise RuntimeError("reset the pool before collecting")
         stats = EpisodeStats()
-        running = np.zeros(self.n_envs)
-        length = np.zeros(self.n_envs, dtype=np.int64)
+        running, length = self._running_return, self._running_length
         pending = []
-        for group, obs in zip(self.groups, self._reset(seed), strict=True):
+        for group, obs in zip(self.groups, self._obs, strict=True):
             pending.append(self._act(algo, obs, deterministic=False))
             group.step_async(pending[-1][1].cpu().numpy())
         for step in range(n_steps):
@@ -157,13 +218,14 @@ class EnvPool:
             for g, group in enumerate(self.groups):
                 result = group.step_wait()
                 parts.append((pending[g], result))
+                self._obs[g] = result[0]
                 if step + 1 < n_steps:
                     pending[g] = self._act(algo, result[0], deterministic=False)
                     group.step_async(pending[g][1].cpu().numpy())
             transition, reward, done, success = self._merge(parts)
             algo.observe(transition)
             running += reward
-            length += 1
+            length += np.concatenate([r[4]["env_steps"] for _, r in parts])
             for i in np.flatnonzero(done):
                 stats.returns.append(float(running[i]))
                 stats.lengths.append(int(length[i]))
@@ -193,7 +255,7 @@ class EnvPool:
         )
         return transition, reward, terminated | truncated, success
 
-    def evaluate(self, algo: Algorithm, seed: int, max_steps: int) -> EpisodeStats:
+    def evaluate(self, algo: Actor, seed: int, max_steps: int) -> EpisodeStats:
         """One full episode per env with deterministic sampling, from a reset with ``seed``."""
         stats = EpisodeStats()
         returns = np.zeros(self.n_envs)
@@ -209,9 +271,10 @@ class EnvPool:
             reward = np.concatenate([r[1] for r in results])
             done = np.concatenate([r[2] | r[3] for r in results])
             ended_success = np.concatenate([r[4]["success"] for r in results])
+            env_steps = np.concatenate([r[4]["env_steps"] for r in results])
             active = ~finished
             returns[active] += reward[active]
-            lengths[active] += 1
+            lengths[active] += env_steps[active]
             newly = active & done
             success[newly] = ended_success[newly]
             finished |= done

@@ -1,9 +1,11 @@
 """Run one cell: load its checkpoint, fine-tune, evaluate, record, checkpoint, resume.
 
-Per iteration the training envs are reset with a seed derived from (cell seed, iteration), so
-a cell resumed from a checkpoint at an iteration boundary continues exactly as if it had never
-stopped. Evaluation runs one full episode on each eval env from the same start states every
-time, inside a forked RNG, so it never perturbs training.
+Training episodes continue across iterations, as in the reference's gym configs (the budget's
+``reset_every_iteration`` resets them instead). Checkpoints hold the envs' own state where the
+task can save it, so a cell resumed after a kill continues exactly as if it had never stopped;
+for a task that cannot, the envs restart from a seed derived from (cell seed, iteration) and the
+cell's summary lists that resume as inexact. Evaluation runs one full episode on each eval env
+from the same start states every time, inside a forked RNG, so it never perturbs training.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import platform
 import time
 import traceback
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -66,6 +68,28 @@ class Progress:
     iteration: int = 0
     env_steps: int = 0
     elapsed: float = 0.0
+    resumes: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _to_torch(obj: Any) -> Any:
+    """numpy arrays → tensors, recursively, so env states load with ``weights_only=True``."""
+    if isinstance(obj, np.ndarray):
+        return torch.from_numpy(obj.copy())
+    if isinstance(obj, dict):
+        return {k: _to_torch(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_to_torch(v) for v in obj]
+    return obj
+
+
+def _to_numpy(obj: Any) -> Any:
+    if isinstance(obj, torch.Tensor):
+        return obj.numpy()
+    if isinstance(obj, dict):
+        return {k: _to_numpy(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_to_numpy(v) for v in obj]
+    return obj
 
 
 class CellRunner:
@@ -141,8 +165,10 @@ class CellRunner:
             "iteration": progress.iteration,
             "env_steps": progress.env_steps,
             "elapsed": progress.elapsed,
+            "resumes": progress.resumes,
             "algorithm": self.algo.state_dict(),
             "rng": self._rng_state(),
+            "envs": _to_torch(self.train_envs.state()),
         }
         self.dir.save_checkpoint(state, curve, iterations)
 
@@ -155,11 +181,18 @@ class CellRunner:
             torch.set_rng_state(state["rng"]["torch"])
             if "cuda" in state["rng"]:
                 torch.cuda.set_rng_state(state["rng"]["cuda"], self.device)
-            progress = Progress(state["iteration"], state["env_steps"], state["elapsed"])
+            progress = Progress(state["iteration"], state["env_steps"], state["elapsed"], list(state["resumes"]))
             curve, iterations = list(state["curve"]), list(state["iterations"])
+            exact = state["envs"] is not None
+            if exact:
+                self.train_envs.load_state(_to_numpy(state["envs"]))
+            else:
+                self.train_envs.reset(iteration_seed(self.cell.seed, progress.iteration))
+            progress.resumes.append({"iteration": progress.iteration, "exact": exact})
         else:
             self.dir.reset_logs()
             progress = Progress()
+            self.train_envs.reset(iteration_seed(self.cell.seed, 0))
             start = time.perf_counter()
             curve, iterations = [self._evaluate(progress)], []
             progress.elapsed += time.perf_counter() - start
@@ -177,7 +210,9 @@ class CellRunner:
         while progress.iteration < n_iterations:
             it = progress.iteration
             t0 = time.perf_counter()
-            episodes = self.train_envs.collect(self.algo, self.budget["n_steps"], iteration_seed(self.cell.seed, it))
+            if it > 0 and self.budget["reset_every_iteration"]:
+                self.train_envs.reset(iteration_seed(self.cell.seed, it))
+            episodes = self.train_envs.collect(self.algo, self.budget["n_steps"])
             t1 = time.perf_counter()
             metrics = self.algo.update(it)
             t2 = time.perf_counter()
@@ -232,6 +267,7 @@ def summarize(
         "wall_time_s": progress.elapsed,
         "mean_env_steps_per_s": float(np.mean([r["env_steps_per_s"] for r in iterations])) if iterations else None,
         "n_evaluations": len(curve),
+        "resumes": progress.resumes,
     }
 
 

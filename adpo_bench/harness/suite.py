@@ -14,7 +14,8 @@
     n_iterations = 20
 
     [execution]                          # how cells run; not part of a cell's identity
-    env_workers = 0
+    env_workers = 0                      # 1: each env group steps in a worker process
+    workers = 2                          # cells at once when the command line does not say
 
     [optimizers.adapg]
     optimizer = "adapg"                  # registry name (default: the arm's key)
@@ -32,6 +33,14 @@
     task = "reach"
     budget.n_iterations = 30
     optimizers.adapg.omega = 1.5
+
+A sweep varies one hyperparameter of one arm; each value becomes an arm of its own, named
+``<arm>-<parameter><value>`` (e.g. ``adapg-omega0.6``), compared against the baseline::
+
+    [sweep]
+    arm = "adapg"
+    parameter = "omega"
+    values = [0.6, 0.8, 1.0, 1.2, 1.5]
 
 A candidate arm without ``roles`` optimizes the ``actor`` role only (ADPO adapts the policy's
 optimizer; critics keep the baseline's). ``roles = "all"`` makes it replace every optimizer.
@@ -53,8 +62,9 @@ BUDGET_DEFAULTS: dict[str, Any] = {
     "eval_every": 5,
     "n_eval_envs": 32,
     "env_groups": 1,
+    "reset_every_iteration": False,
 }
-EXECUTION_DEFAULTS: dict[str, Any] = {"env_workers": 0, "checkpoint_every": None, "device": "cpu"}
+EXECUTION_DEFAULTS: dict[str, Any] = {"env_workers": 0, "checkpoint_every": None, "device": "cpu", "workers": 1}
 DEFAULT_CANDIDATE_ROLES = ["actor"]
 ARM_KEYS = ("optimizer", "roles")
 
@@ -88,6 +98,7 @@ class Suite:
     overrides: list[dict[str, Any]]
     source: str = ""
     raw: dict[str, Any] = field(default_factory=dict)
+    sweep: dict[str, Any] | None = None
 
     def resolved(self, algorithm: str, task: str, arm: str) -> dict[str, Any]:
         """Suite-level settings for one (algorithm, task, arm) after every matching override."""
@@ -99,8 +110,8 @@ class Suite:
             "task": dict(self.task_tables.get(task, {})),
         }
         for ov in self.overrides:
-            if any(
-                key in ov and ov[key] != value
+            if not all(
+                _matches(ov.get(key), value)
                 for key, value in (("algorithm", algorithm), ("task", task), ("optimizer", arm))
             ):
                 continue
@@ -122,6 +133,10 @@ class Suite:
         elif roles is not None and (not isinstance(roles, list) or not all(isinstance(r, str) for r in roles)):
             raise SuiteError(f"suite {self.name!r}: optimizers.{name}.roles must be a list of role names or 'all'")
         return Arm(name, optimizer, tuple(roles) if roles is not None else None, table)
+
+
+def _matches(pattern: str | list[str] | None, value: str) -> bool:
+    return pattern is None or value == pattern or (isinstance(pattern, list) and value in pattern)
 
 
 def builtin_suites() -> dict[str, Path]:
@@ -175,7 +190,7 @@ def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
 
 def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     where = f"suite {source}"
-    _check_keys(raw, {"suite", "budget", "execution", "optimizers", "algorithms", "tasks", "overrides"}, where)
+    _check_keys(raw, {"suite", "budget", "execution", "optimizers", "algorithms", "tasks", "overrides", "sweep"}, where)
     head = raw.get("suite")
     if not isinstance(head, dict):
         raise SuiteError(f"{where}: missing [suite] table")
@@ -201,7 +216,10 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     _check_keys(raw.get("execution", {}), set(EXECUTION_DEFAULTS), f"{where} [execution]")
     execution.update(raw.get("execution", {}))
     for key, value in budget.items():
-        if not isinstance(value, int) or value < 1:
+        if isinstance(BUDGET_DEFAULTS[key], bool):
+            if not isinstance(value, bool):
+                raise SuiteError(f"{where} [budget]: {key!r} must be true or false, got {value!r}")
+        elif isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise SuiteError(f"{where} [budget]: {key!r} must be a positive integer, got {value!r}")
     overrides = raw.get("overrides", [])
     if not isinstance(overrides, list):
@@ -229,6 +247,46 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
         source=source,
         raw=raw,
     )
-    for arm in arms:
+    if "sweep" in raw:
+        _expand_sweep(suite, raw["sweep"], where)
+    for arm in suite.arms:
         suite.arm(arm, suite.optimizer_tables)
     return suite
+
+
+def sweep_arm_name(arm: str, parameter: str, value: Any) -> str:
+    return f"{arm}-{parameter}{value:g}" if isinstance(value, float) else f"{arm}-{parameter}{value}"
+
+
+def _expand_sweep(suite: Suite, sweep: Any, where: str) -> None:
+    """Replace the swept arm by one arm per value; record which arm holds which value."""
+    if not isinstance(sweep, dict):
+        raise SuiteError(f"{where}: [sweep] must be a table")
+    _check_keys(sweep, {"arm", "parameter", "values"}, f"{where} [sweep]")
+    arm = _require(sweep, "arm", str, f"{where} [sweep]")
+    parameter = _require(sweep, "parameter", str, f"{where} [sweep]")
+    values = _require(sweep, "values", list, f"{where} [sweep]")
+    if arm not in suite.arms or arm == suite.baseline:
+        raise SuiteError(f"{where} [sweep]: arm {arm!r} must be one of the non-baseline optimizers {suite.arms}")
+    if not values or parameter in ARM_KEYS:
+        raise SuiteError(f"{where} [sweep]: needs a hyperparameter name and a non-empty list of values")
+    generated = {}
+    for value in values:
+        name = sweep_arm_name(arm, parameter, value)
+        table = dict(suite.optimizer_tables.get(arm, {}))
+        table.setdefault("optimizer", arm)
+        table[parameter] = value
+        suite.optimizer_tables[name] = table
+        generated[name] = value
+    position = suite.arms.index(arm)
+    suite.arms[position : position + 1] = list(generated)
+    for ov in suite.overrides:  # what an override says of the swept arm holds for each of its values
+        if ov.get("optimizer") == arm:
+            ov["optimizer"] = list(generated)
+        table = ov.get("optimizers", {}).pop(arm, None)
+        if table is not None:
+            if parameter in table:
+                raise SuiteError(f"{where}: an override sets the swept parameter {parameter!r} of {arm!r}")
+            for name in generated:
+                ov["optimizers"].setdefault(name, {}).update(table)
+    suite.sweep = {"arm": arm, "parameter": parameter, "arms": generated}

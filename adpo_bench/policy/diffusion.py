@@ -125,8 +125,10 @@ class DiffusionPolicy(nn.Module):
         randn_clip: float = 3.0,
         network_for_step: NetworkForStep | None = None,
         record_last: int = 0,
+        clip: bool = True,
     ) -> tuple[Tensor, Tensor | None]:
-        """Run the reverse chain; returns (actions clamped to [-1, 1], chain or None).
+        """Run the reverse chain; returns (actions, chain or None), the actions clamped to [-1, 1]
+        unless ``clip`` is False (the clamp zeroes the gradient of a differentiable sample out of range).
 
         ``record_last = k`` records the last k steps' latents: a (B, k + 1, horizon, act_dim)
         chain whose entry i is the input of step t = k − 1 − i and entry k the final x₀.
@@ -151,7 +153,8 @@ class DiffusionPolicy(nn.Module):
             x = mean + std * noise
         if chain is not None:
             chain.append(x)
-        return x.clamp(-1.0, 1.0), (torch.stack(chain, dim=1) if chain is not None else None)
+        actions = x.clamp(-1.0, 1.0) if clip else x
+        return actions, (torch.stack(chain, dim=1) if chain is not None else None)
 
     def chain_log_prob(
         self,

@@ -44,6 +44,7 @@ class SuiteResults:
     metrics: dict[str, str]
     cells: list[CellResult] = field(default_factory=list)
     missing: int = 0
+    sweep: dict[str, Any] | None = None
 
     def select(self, **match: Any) -> list[CellResult]:
         return [c for c in self.cells if all(getattr(c, k) == v for k, v in match.items())]
@@ -70,6 +71,7 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
         tasks=plan["tasks"],
         algorithms=plan["algorithms"],
         metrics=plan["metrics"],
+        sweep=plan.get("sweep"),
     )
     for record, cell_dir in store.planned_cells(suite):
         if cell_dir.status() != DONE:

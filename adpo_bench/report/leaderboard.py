@@ -13,8 +13,19 @@ from typing import Any
 
 from adpo_bench.fileio import atomic_write_bytes
 from adpo_bench.report.collect import FINAL_FRACTION, SuiteResults, collect
-from adpo_bench.report.plots import METRIC_LABELS, plot_task
-from adpo_bench.report.tables import VerdictCell, column_name, ordered_algorithms, rankings, verdicts
+from adpo_bench.report.plots import METRIC_LABELS, plot_sensitivity, plot_task
+from adpo_bench.report.study import TABLE2_OMEGA
+from adpo_bench.report.tables import (
+    VerdictCell,
+    aggregate_rows,
+    best_values,
+    column_name,
+    ordered_algorithms,
+    rankings,
+    sensitivity_rows,
+    study_rows,
+    verdicts,
+)
 from adpo_bench.store.layout import ResultStore
 
 
@@ -85,7 +96,122 @@ def score_rows(results: SuiteResults) -> list[dict[str, Any]]:
     ]
 
 
-def render_markdown(results: SuiteResults, cells: list[VerdictCell], ranked: list[dict[str, Any]]) -> str:
+def _interval(mean: float | None, low: float | None, high: float | None) -> str:
+    return "–" if mean is None else f"{mean:.3f} [{low:.3f}, {high:.3f}]"
+
+
+def _study_section(results: SuiteResults, rows: list[dict[str, Any]]) -> list[str]:
+    if not any(r["study"] is not None for r in rows):
+        return []
+    algorithms = ordered_algorithms(results.algorithms)
+    lookup = {(r["task"], r["algorithm"]): r for r in rows}
+    table = []
+    for task in results.tasks:
+        cells = []
+        for a in algorithms:
+            r = lookup.get((task, a))
+            cells.append("–" if r is None else f"{r['ours']} / {r['study'] or '–'}")
+        table.append([task, *cells])
+    agreeing = [r["agree"] for r in rows if r["agree"] is not None]
+    summary = f"{sum(agreeing)} of {len(agreeing)} comparable cells agree."
+    return [
+        "### Beside the study's Table 1",
+        "",
+        "Each cell: our verdict / the study's mark (Y = above, -- = on par, read from its curves; "
+        "– where the study has no such cell). " + summary,
+        "",
+        _markdown_table(["task", *[column_name(a, "adapg") for a in algorithms]], table),
+        "",
+    ]
+
+
+def _aggregate_section(rows: list[dict[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    return [
+        "## Aggregate over tasks",
+        "",
+        "IQM of the per-seed final scores pooled over tasks, and the candidate's probability of improvement "
+        "over the baseline averaged over tasks; 95 % intervals from a bootstrap stratified by task.",
+        "",
+        _markdown_table(
+            ["method", "tasks", "runs", "IQM [95% CI]", "average PoI vs baseline [95% CI]"],
+            [
+                [
+                    r["method"],
+                    str(r["tasks"]),
+                    str(r["runs"]),
+                    _interval(r["iqm"], r["iqm_ci_low"], r["iqm_ci_high"]),
+                    _interval(r["avg_poi"], r["avg_poi_ci_low"], r["avg_poi_ci_high"]),
+                ]
+                for r in rows
+            ],
+        ),
+        "",
+    ]
+
+
+def _sensitivity_section(results: SuiteResults, rows: list[dict[str, Any]]) -> list[str]:
+    if not rows or results.sweep is None:
+        return []
+    parameter = results.sweep["parameter"]
+    algorithms = [a for a in ordered_algorithms(results.algorithms) if any(r["algorithm"] == a for r in rows)]
+    parts = [f"## Sensitivity to `{parameter}` of `{results.sweep['arm']}`", ""]
+    best = best_values(rows)
+    header = ["task", *[column_name(a, results.sweep["arm"]) for a in algorithms]]
+    with_study = parameter == "omega" and results.sweep["arm"] == "adapg"
+    table = []
+    for task in results.tasks:
+        cells = []
+        for a in algorithms:
+            value = best.get((task, a))
+            text = "–" if value is None else f"{value:g}"
+            if with_study and (task, a) in TABLE2_OMEGA:
+                text += f" (study {TABLE2_OMEGA[(task, a)]:g})"
+            cells.append(text)
+        table.append([task, *cells])
+    parts += [
+        f"Best `{parameter}` per task and method (highest mean final score)"
+        + (", beside the study's Table 2" if with_study else "")
+        + ":",
+        "",
+        _markdown_table(header, table),
+        "",
+    ]
+    for task in results.tasks:
+        task_rows = [r for r in rows if r["task"] == task]
+        if not task_rows:
+            continue
+        parts += [f"### {task}", ""]
+        values = sorted({r["value"] for r in task_rows if r["value"] is not None})
+        lines = []
+        for label, value in [(f"{results.baseline} (baseline)", None), *[(f"{v:g}", v) for v in values]]:
+            cells = []
+            for a in algorithms:
+                match = [r for r in task_rows if r["algorithm"] == a and r["value"] == value]
+                cells.append(
+                    "–"
+                    if not match
+                    else _interval(match[0]["final_mean"], match[0]["final_ci_low"], match[0]["final_ci_high"])
+                )
+            lines.append([label, *cells])
+        parts += [
+            _markdown_table([parameter, *header[1:]], lines),
+            "",
+            f"![{task} sensitivity](curves/sensitivity-{task}.png)",
+            "",
+        ]
+    return parts
+
+
+def render_markdown(
+    results: SuiteResults,
+    cells: list[VerdictCell],
+    ranked: list[dict[str, Any]],
+    study: list[dict[str, Any]],
+    aggregates: list[dict[str, Any]],
+    sensitivity: list[dict[str, Any]],
+) -> str:
     algorithms = ordered_algorithms(results.algorithms)
     parts = [
         f"# Leaderboard: `{results.suite}`",
@@ -118,6 +244,10 @@ def render_markdown(results: SuiteResults, cells: list[VerdictCell], ranked: lis
             for task in results.tasks
         ]
         parts += [_markdown_table(header, rows), ""]
+        if arm == "adapg":
+            parts += _study_section(results, study)
+    parts += _aggregate_section(aggregates)
+    parts += _sensitivity_section(results, sensitivity)
     parts += ["## Rankings", ""]
     for task in results.tasks:
         task_rows = [r for r in ranked if r["task"] == task]
@@ -150,7 +280,13 @@ def render_markdown(results: SuiteResults, cells: list[VerdictCell], ranked: lis
             )
         )
         parts += ["", f"![{task}](curves/{task}.png)", ""]
-    parts += ["Every number: `scores.csv` (per cell), `rankings.csv`, `verdicts.csv`.", ""]
+    parts += [
+        "Every number: `scores.csv` (per cell), `rankings.csv`, `verdicts.csv`, `aggregates.csv`"
+        + (", `study.csv`" if study else "")
+        + (", `sensitivity.csv`" if sensitivity else "")
+        + ".",
+        "",
+    ]
     return "\n".join(parts)
 
 
@@ -160,11 +296,25 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
     folder = Path(out) / suite
     cells = verdicts(results)
     ranked = rankings(results)
-    atomic_write_bytes(folder / "README.md", render_markdown(results, cells, ranked).encode())
-    atomic_write_bytes(folder / "verdicts.csv", _csv(verdict_rows(cells)))
-    atomic_write_bytes(folder / "rankings.csv", _csv(ranked))
-    atomic_write_bytes(folder / "scores.csv", _csv(score_rows(results)))
+    study = study_rows(cells)
+    aggregates = aggregate_rows(results)
+    sensitivity = sensitivity_rows(results)
+    markdown = render_markdown(results, cells, ranked, study, aggregates, sensitivity)
+    atomic_write_bytes(folder / "README.md", markdown.encode())
+    tables = {
+        "verdicts": verdict_rows(cells),
+        "rankings": ranked,
+        "scores": score_rows(results),
+        "aggregates": aggregates,
+        "study": study,
+        "sensitivity": sensitivity,
+    }
+    for name, rows in tables.items():
+        if rows:
+            atomic_write_bytes(folder / f"{name}.csv", _csv(rows))
     for task in results.tasks:
         if results.select(task=task):
             plot_task(results, task, folder / "curves" / f"{task}.png")
+            if sensitivity:
+                plot_sensitivity(results, sensitivity, task, folder / "curves" / f"sensitivity-{task}.png")
     return folder

@@ -50,3 +50,51 @@ def plot_task(results: SuiteResults, task: str, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, metadata={"Software": None})
     plt.close(fig)
+
+
+def plot_sensitivity(results: SuiteResults, rows: list[dict], task: str, path: Path) -> None:
+    """Final score against the swept value, per algorithm, with the baseline as a horizontal band."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
+    colours = plt.get_cmap("tab10")
+    values = [r["value"] for r in rows if r["task"] == task and r["value"] is not None]
+    log_x = all(v > 0 for v in values) and max(values) / min(values) > 100
+    for i, algorithm in enumerate(ordered_algorithms(results.algorithms)):
+        mine = [r for r in rows if r["task"] == task and r["algorithm"] == algorithm]
+        swept = sorted((r for r in mine if r["value"] is not None), key=lambda r: r["value"])
+        if not swept:
+            continue
+        x = np.array([r["value"] for r in swept], dtype=float)
+        y = np.array([r["final_mean"] for r in swept])
+        err = np.array(
+            [
+                [r["final_mean"] - r["final_ci_low"] for r in swept],
+                [r["final_ci_high"] - r["final_mean"] for r in swept],
+            ]
+        )
+        colour = colours(i % 10)
+        ax.errorbar(
+            x,
+            y,
+            yerr=err,
+            marker="o",
+            linestyle="--",
+            color=colour,
+            capsize=3,
+            label=f"{algorithm}+{results.sweep['arm']}",
+        )
+        for base in (r for r in mine if r["value"] is None):
+            ax.axhline(
+                base["final_mean"], color=colour, linestyle="-", linewidth=1, label=f"{algorithm}+{results.baseline}"
+            )
+            ax.axhspan(base["final_ci_low"], base["final_ci_high"], color=colour, alpha=0.1, linewidth=0)
+    if log_x:
+        ax.set_xscale("log")
+    ax.set_xlabel(results.sweep["parameter"])
+    ax.set_ylabel(f"final {METRIC_LABELS.get(results.metrics[task], results.metrics[task])}")
+    ax.set_title(f"{results.suite}: {task} (mean, 95% CI over seeds)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)

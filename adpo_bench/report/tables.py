@@ -9,7 +9,8 @@ import numpy as np
 from scipy import stats as scipy_stats
 
 from adpo_bench.report.collect import SuiteResults
-from adpo_bench.stats import Verdict, verdict_table
+from adpo_bench.report.study import STUDY_LABEL, TABLE1
+from adpo_bench.stats import Verdict, aggregate_iqm, average_poi, verdict_table
 
 STUDY_NAMES = {"dppo": "ADPPO", "dipo": "ADIPO", "idql": "AIDQL", "dql": "ADQL", "qsm": "AQSM", "dawr": "ADAWR"}
 STUDY_ORDER = ("dppo", "dipo", "idql", "dql", "qsm", "dawr")
@@ -98,3 +99,96 @@ def rankings(results: SuiteResults) -> list[dict[str, Any]]:
         for rank, row in enumerate(task_rows, start=1):
             rows.append({"rank": rank, **row})
     return rows
+
+
+def study_rows(cells: list[VerdictCell]) -> list[dict[str, Any]]:
+    """Our verdict of the `adapg` arm beside the study's Table 1, cell by cell."""
+    rows = []
+    for c in cells:
+        if c.arm != "adapg":
+            continue
+        mark = TABLE1.get((c.task, c.algorithm))
+        ours = c.verdict.label if c.verdict is not None else "no data"
+        rows.append(
+            {
+                "task": c.task,
+                "algorithm": c.algorithm,
+                "study": mark,
+                "study_label": STUDY_LABEL.get(mark or "", ""),
+                "ours": ours,
+                "agree": None if mark is None or c.verdict is None else STUDY_LABEL[mark] == ours,
+            }
+        )
+    return rows
+
+
+def aggregate_rows(results: SuiteResults) -> list[dict[str, Any]]:
+    """IQM of final scores per method over every task (stratified CI), and each candidate's average PoI."""
+    rows = []
+    for algorithm in ordered_algorithms(results.algorithms):
+        baseline = {t: results.scores(t, algorithm, results.baseline) for t in results.tasks}
+        baseline = {t: v for t, v in baseline.items() if v}
+        for arm in results.arms:
+            scores = {t: results.scores(t, algorithm, arm) for t in results.tasks}
+            scores = {t: v for t, v in scores.items() if v}
+            if not scores:
+                continue
+            iqm, iqm_low, iqm_high = aggregate_iqm(scores, seed=0)
+            row: dict[str, Any] = {
+                "method": f"{algorithm}+{arm}",
+                "algorithm": algorithm,
+                "arm": arm,
+                "tasks": len(scores),
+                "runs": sum(len(v) for v in scores.values()),
+                "iqm": iqm,
+                "iqm_ci_low": iqm_low,
+                "iqm_ci_high": iqm_high,
+                "avg_poi": None,
+                "avg_poi_ci_low": None,
+                "avg_poi_ci_high": None,
+            }
+            pairs = {t: (scores[t], baseline[t]) for t in scores if t in baseline}
+            if arm != results.baseline and pairs:
+                row["avg_poi"], row["avg_poi_ci_low"], row["avg_poi_ci_high"] = average_poi(pairs, seed=0)
+            rows.append(row)
+    return rows
+
+
+def sensitivity_rows(results: SuiteResults) -> list[dict[str, Any]]:
+    """For a sweep: the final score per (task, algorithm, swept value), and the baseline's."""
+    if results.sweep is None:
+        return []
+    rows = []
+    for task in results.tasks:
+        for algorithm in ordered_algorithms(results.algorithms):
+            for arm, value in [(results.baseline, None), *results.sweep["arms"].items()]:
+                finals = results.scores(task, algorithm, arm)
+                if not finals:
+                    continue
+                mean, low, high = mean_ci(finals)
+                rows.append(
+                    {
+                        "task": task,
+                        "algorithm": algorithm,
+                        "arm": arm,
+                        "parameter": results.sweep["parameter"],
+                        "value": value,
+                        "final_mean": mean,
+                        "final_ci_low": low,
+                        "final_ci_high": high,
+                        "seeds": len(finals),
+                    }
+                )
+    return rows
+
+
+def best_values(rows: list[dict[str, Any]]) -> dict[tuple[str, str], Any]:
+    """(task, algorithm) → the swept value with the highest mean final score."""
+    best: dict[tuple[str, str], dict[str, Any]] = {}
+    for row in rows:
+        if row["value"] is None:
+            continue
+        key = (row["task"], row["algorithm"])
+        if key not in best or row["final_mean"] > best[key]["final_mean"]:
+            best[key] = row
+    return {k: v["value"] for k, v in best.items()}

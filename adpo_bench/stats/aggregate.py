@@ -45,11 +45,14 @@ def stratified_bootstrap_ci(
     confidence: float = 0.95,
     n_resamples: int = 2000,
     seed: int = 0,
+    vectorized: bool = False,
 ) -> tuple[float, float]:
     """Percentile interval of ``statistic`` with runs resampled with replacement within each task.
 
     Each task draws from its own generator, seeded from ``seed`` and the task name, so the resamples
-    of a task do not depend on the other tasks or on the mapping order.
+    of a task do not depend on the other tasks or on the mapping order. With ``vectorized`` the
+    statistic gets every resample at once, ``(n_resamples, runs)`` per task, and returns
+    ``(n_resamples,)``; the resamples, and so the interval, are the same either way.
     """
     check_confidence(confidence, n_resamples)
     samples = _task_samples(scores_by_task)
@@ -57,6 +60,9 @@ def stratified_bootstrap_ci(
         task: _task_rng(seed, task).integers(0, values.size, size=(n_resamples, values.size))
         for task, values in samples.items()
     }
+    if vectorized:
+        replicates = np.asarray(statistic({task: values[indices[task]] for task, values in samples.items()}))
+        return percentile_interval(replicates.astype(np.float64), confidence)
     replicates = np.array(
         [
             statistic({task: values[indices[task][row]] for task, values in samples.items()})
@@ -80,8 +86,14 @@ def aggregate_iqm(
 ) -> tuple[float, float, float]:
     """``(point, ci_low, ci_high)`` of the IQM over all runs of all tasks, stratified bootstrap CI."""
     samples = _task_samples(scores_by_task)
-    low, high = stratified_bootstrap_ci(samples, _pooled_iqm, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    low, high = stratified_bootstrap_ci(
+        samples, _pooled_iqm_rows, confidence=confidence, n_resamples=n_resamples, seed=seed, vectorized=True
+    )
     return _pooled_iqm(samples), low, high
+
+
+def _pooled_iqm_rows(resamples: Mapping[str, np.ndarray]) -> np.ndarray:
+    return np.asarray(trim_mean(np.concatenate(list(resamples.values()), axis=1), 0.25, axis=1))
 
 
 def average_poi(

@@ -8,9 +8,14 @@ whose observations are normalised to [-1, 1], and which resets finished envs in 
 * ``final_obs``: ``(n_envs, obs_dim)``; the last observation of envs whose episode ended in this
   step, and the current observation elsewhere;
 * ``success``: ``(n_envs,)`` bool; whether the episode that ended in this step succeeded (False
-  where the task has no success notion or no episode ended).
+  where the task has no success notion or no episode ended);
+* ``env_steps``: ``(n_envs,)`` int; env steps executed in this chunk (fewer than ``act_steps``
+  where an episode ended inside it).
 
 ``step_async``/``step_wait`` let the harness overlap env stepping with policy sampling.
+``get_state``/``set_state`` (optional) capture everything that determines the envs' future
+(simulator state, step counters, RNG) as numpy arrays and plain Python values, so that a cell
+resumed from a checkpoint continues its episodes exactly; envs without them are reset on resume.
 """
 
 from __future__ import annotations
@@ -86,6 +91,12 @@ class ChunkedVectorEnv(gym.vector.VectorEnv):  # type: ignore[misc]
     act_steps: int
 
     _pending_actions: NDArray[Any] | None = None
+
+    def get_state(self) -> dict[str, Any]:
+        raise NotImplementedError(f"{type(self).__name__} cannot save its state")
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        raise NotImplementedError(f"{type(self).__name__} cannot restore a state")
 
     def step_async(self, actions: NDArray[Any]) -> None:
         self._pending_actions = actions

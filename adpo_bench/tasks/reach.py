@@ -82,6 +82,18 @@ class ReachVectorEnv(ChunkedVectorEnv):
         self._reset_envs(np.ones(self.num_envs, dtype=bool))
         return self._obs(), {}
 
+    def get_state(self) -> dict[str, Any]:
+        return {
+            "pos": self._pos.copy(),
+            "goal": self._goal.copy(),
+            "t": self._t.copy(),
+            "rng": self._rng.bit_generator.state,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self._pos, self._goal, self._t = state["pos"].copy(), state["goal"].copy(), state["t"].copy()
+        self._rng.bit_generator.state = state["rng"]
+
     def step(
         self, actions: NDArray[Any]
     ) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
@@ -99,7 +111,9 @@ class ReachVectorEnv(ChunkedVectorEnv):
         success = truncated & (np.linalg.norm(self._pos - self._goal, axis=1) < SUCCESS_RADIUS)
         if truncated.any():
             self._reset_envs(truncated)
-        return self._obs(), reward, terminated, truncated, {"final_obs": final_obs, "success": success}
+        env_steps = np.full(self.num_envs, self.act_steps, dtype=np.int64)
+        info = {"final_obs": final_obs, "success": success, "env_steps": env_steps}
+        return self._obs(), reward, terminated, truncated, info
 
 
 def demonstrator(obs: FloatArray, speed: NDArray[Any], offset: NDArray[Any], rng: np.random.Generator) -> FloatArray:

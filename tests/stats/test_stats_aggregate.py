@@ -91,3 +91,17 @@ def test_aggregates_reject_empty_input() -> None:
         average_poi({"a": ([], [1.0])})
     with pytest.raises(ValueError):
         iqm([])
+
+
+def test_vectorized_statistic_gives_the_same_interval():
+    scores = {"a": [0.1, 0.5, 0.9, 0.3], "b": [1.0, 2.0, 1.5]}
+
+    def pooled_mean(s):
+        return float(np.mean(np.concatenate(list(s.values()))))
+
+    def pooled_mean_rows(s):
+        return np.concatenate(list(s.values()), axis=1).mean(axis=1)
+
+    one = stratified_bootstrap_ci(scores, pooled_mean, n_resamples=400, seed=2)
+    many = stratified_bootstrap_ci(scores, pooled_mean_rows, n_resamples=400, seed=2, vectorized=True)
+    assert one == pytest.approx(many, abs=1e-12)

@@ -1,0 +1,225 @@
+"""The Gymnasium MuJoCo locomotion tasks: ``hopper``, ``walker2d``, ``halfcheetah`` (``-v5`` envs).
+
+Each env is wrapped by :class:`ChunkedActionWrapper`, which normalises observations with the data
+set's min/max, un-normalises actions, and executes a chunk of ``act_steps`` actions per step
+(reward summed over the executed sub-steps, the chunk cut short where the episode ends). The
+wrapped envs are vectorised with Gymnasium's ``SyncVectorEnv`` in ``SAME_STEP`` autoreset mode
+by default: one MuJoCo step costs less than a pipe round trip, so ``AsyncVectorEnv`` spends more
+CPU per env step and on a 2-core box gains nothing (``benchmarks/bench_mujoco_envs.py``).
+
+Besides the ``final_obs`` and ``success`` of the :mod:`adpo_bench.tasks.base` contract, ``info``
+carries ``env_steps``: ``(n_envs,)`` the number of env steps each env executed in this chunk.
+
+Scores are normalised with the D4RL reference returns (random and expert policies).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any, Literal
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+from numpy.typing import NDArray
+
+from adpo_bench.specs import TaskSpec
+from adpo_bench.tasks.base import ChunkedVectorEnv, FloatArray, Normalization
+
+ENV_IDS: dict[str, str] = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5", "halfcheetah": "HalfCheetah-v5"}
+DIMS: dict[str, tuple[int, int]] = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6)}
+D4RL_SCORES: dict[str, tuple[float, float]] = {
+    "hopper": (-20.272305, 3234.3),
+    "walker2d": (1.629008, 4592.3),
+    "halfcheetah": (-280.178953, 12135.0),
+}
+ACT_STEPS = 4
+EPISODE_STEPS = 1000
+
+Vectorization = Literal["sync", "async"]
+INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+def box(space: gym.Space) -> gym.spaces.Box:
+    if not isinstance(space, gym.spaces.Box):
+        raise TypeError(f"expected a Box space, got {space}")
+    return space
+
+
+class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
+    """One env seen through the data set's normalisation, stepped one action chunk at a time."""
+
+    def __init__(self, env: gym.Env, normalization: Normalization, act_steps: int):
+        super().__init__(env)
+        env_actions = box(env.action_space)
+        obs_dim, act_dim = box(env.observation_space).shape[0], env_actions.shape[0]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (act_steps, act_dim), np.float32)
+        self.normalization = normalization
+        self._low = env_actions.low.astype(np.float64)
+        self._high = env_actions.high.astype(np.float64)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[FloatArray, dict]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self.normalization.normalize_obs(obs), info
+
+    def raw_actions(self, chunk: NDArray[Any]) -> NDArray[np.float64]:
+        """The env-space actions a normalised chunk stands for."""
+        actions = self.normalization.unnormalize_action(np.clip(np.asarray(chunk, dtype=np.float64), -1.0, 1.0))
+        return np.clip(actions, self._low, self._high)  # type: ignore[no-any-return]
+
+    @property
+    def simulator_state(self) -> dict[str, Any]:
+        """The simulator's full integration state, the time-limit counter and the reset RNG."""
+        base = self.env.unwrapped
+        physics = np.empty(mujoco.mj_stateSize(base.model, INTEGRATION_STATE))
+        mujoco.mj_getState(base.model, base.data, physics, INTEGRATION_STATE)
+        return {
+            "physics": physics,
+            "elapsed_steps": int(self.env.get_wrapper_attr("_elapsed_steps")),
+            "rng": base.np_random.bit_generator.state,
+        }
+
+    @simulator_state.setter
+    def simulator_state(self, state: dict[str, Any]) -> None:
+        base = self.env.unwrapped
+        mujoco.mj_setState(base.model, base.data, np.asarray(state["physics"], dtype=np.float64), INTEGRATION_STATE)
+        mujoco.mj_forward(base.model, base.data)
+        self.env.set_wrapper_attr("_elapsed_steps", state["elapsed_steps"])
+        base.np_random.bit_generator.state = state["rng"]
+
+    def step(self, chunk: NDArray[Any]) -> tuple[FloatArray, float, bool, bool, dict]:
+        total = 0.0
+        executed = 0
+        for action in self.raw_actions(chunk):
+            obs, reward, terminated, truncated, _ = self.env.step(action)
+            total += float(reward)
+            executed += 1
+            if terminated or truncated:
+                break
+        return self.normalization.normalize_obs(obs), total, bool(terminated), bool(truncated), {"env_steps": executed}
+
+
+def make_single_env(
+    env_id: str, normalization: Normalization, act_steps: int = ACT_STEPS, max_episode_steps: int = EPISODE_STEPS
+) -> ChunkedActionWrapper:
+    return ChunkedActionWrapper(gym.make(env_id, max_episode_steps=max_episode_steps), normalization, act_steps)
+
+
+class MujocoVectorEnv(ChunkedVectorEnv):
+    """``n_envs`` chunked, normalised copies of a Gymnasium MuJoCo env; env ``i`` is seeded ``seed + i``."""
+
+    def __init__(
+        self,
+        env_id: str,
+        n_envs: int,
+        seed: int | None = None,
+        normalization: Normalization | None = None,
+        *,
+        act_steps: int = ACT_STEPS,
+        max_episode_steps: int = EPISODE_STEPS,
+        vectorization: Vectorization = "sync",
+    ):
+        if normalization is None:
+            raise ValueError(
+                f"{env_id} needs the data set's normalization (obs/action min and max) to build its env; "
+                "pass the Normalization saved with the checkpoint or computed from the data set"
+            )
+        factory = partial(make_single_env, env_id, normalization, act_steps, max_episode_steps)
+        vector_cls = {"sync": SyncVectorEnv, "async": AsyncVectorEnv}[vectorization]
+        self._vec = vector_cls([factory] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP)
+        self.env_id = env_id
+        self.normalization = normalization
+        self.num_envs = n_envs
+        self.act_steps = act_steps
+        self.max_episode_steps = max_episode_steps
+        self.single_observation_space = self._vec.single_observation_space
+        self.single_action_space = self._vec.single_action_space
+        self.observation_space = self._vec.observation_space
+        self.action_space = self._vec.action_space
+        self.obs_dim = box(self.single_observation_space).shape[0]
+        self.act_dim = box(self.single_action_space).shape[1]
+        self.metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+        self._seed = seed
+        self._seeded = False
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[FloatArray, dict]:
+        if seed is None and not self._seeded:
+            seed = self._seed
+        self._seeded = True
+        obs, _ = self._vec.reset(seed=seed, options=options)
+        return obs, {}
+
+    def step(
+        self, actions: NDArray[Any]
+    ) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
+        obs, reward, terminated, truncated, info = self._vec.step(np.asarray(actions, dtype=np.float32))
+        final_obs = obs.copy()
+        env_steps = self._info_array(info, "env_steps")
+        if "_final_obs" in info:
+            ended = info["_final_obs"]
+            final_obs[ended] = np.stack(info["final_obs"][ended])
+            env_steps = env_steps + self._info_array(info["final_info"], "env_steps")
+        return (
+            obs,
+            np.asarray(reward, dtype=np.float64),
+            np.asarray(terminated, dtype=bool),
+            np.asarray(truncated, dtype=bool),
+            {"final_obs": final_obs, "success": np.zeros(self.num_envs, dtype=bool), "env_steps": env_steps},
+        )
+
+    def get_state(self) -> dict[str, Any]:
+        return {"envs": list(self._vec.get_attr("simulator_state"))}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self._vec.set_attr("simulator_state", list(state["envs"]))
+
+    def _info_array(self, info: dict[str, Any], key: str) -> NDArray[np.int64]:
+        values = info.get(key)
+        return np.zeros(self.num_envs, dtype=np.int64) if values is None else np.asarray(values, dtype=np.int64)
+
+    def close(self, **kwargs: Any) -> None:
+        self._vec.close(**kwargs)
+
+
+def make_env(
+    env_id: str,
+    n_envs: int,
+    seed: int | None = None,
+    normalization: Normalization | None = None,
+    *,
+    vectorization: Vectorization = "sync",
+) -> MujocoVectorEnv:
+    return MujocoVectorEnv(env_id, n_envs, seed, normalization, vectorization=vectorization)
+
+
+def _spec(name: str, description: str) -> TaskSpec:
+    obs_dim, act_dim = DIMS[name]
+    score_min, score_max = D4RL_SCORES[name]
+    return TaskSpec(
+        name=name,
+        version=1,
+        family="gym",
+        obs_dim=obs_dim,
+        act_dim=act_dim,
+        act_steps=ACT_STEPS,
+        max_episode_steps=EPISODE_STEPS,
+        make_env=partial(make_env, ENV_IDS[name]),
+        gamma=0.99,
+        score_min=score_min,
+        score_max=score_max,
+        has_success=False,
+        default_checkpoint=f"{name}-medium-bc",
+        dataset=f"adpo_bench/{name}/medium-v0",
+        pretrain={"mlp_dims": (512, 512, 512), "time_dim": 16, "activation": "relu", "n_updates": 50_000},
+        description=description,
+    )
+
+
+HOPPER = _spec("hopper", "Gymnasium Hopper-v5 (obs 11, act 3), chunks of 4, scored against D4RL's references")
+WALKER2D = _spec("walker2d", "Gymnasium Walker2d-v5 (obs 17, act 6), chunks of 4, scored against D4RL's references")
+HALFCHEETAH = _spec(
+    "halfcheetah", "Gymnasium HalfCheetah-v5 (obs 17, act 6), chunks of 4, scored against D4RL's references"
+)
+TASKS: dict[str, TaskSpec] = {spec.name: spec for spec in (HOPPER, WALKER2D, HALFCHEETAH)}

@@ -1,0 +1,115 @@
+"""DAWR: TD(λ) targets, AWR weights, the critic's minibatches, a resumed run through the harness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from adpo_bench.algorithms.dawr import DAWR, awr_actor_loss, awr_weights, normalize, td_lambda_targets, value_loss
+
+from .helpers import check_resume_matches, make_algorithm, rollout, snapshot, unchanged
+
+
+# --- the math --------------------------------------------------------------------------------------
+def test_td_lambda_targets_by_hand():
+    # env 0 terminates at t = 2; env 1 is cut (truncated) after t = 1.  γ = 0.9, λ = 0.5, α = 0.8.
+    rewards = torch.tensor([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0]])
+    values = torch.tensor([[0.5, 0.0], [1.0, 0.0], [1.5, 0.0]])
+    next_values = torch.tensor([[1.0, 1.0], [1.5, 2.0], [2.0, 3.0]])
+    terminated = torch.tensor([[False, False], [False, False], [True, False]])
+    cut = torch.tensor([[False, False], [False, True], [False, False]])
+    # env 0: δ = (1 + 0.9·1 − 0.5, 2 + 0.9·1.5 − 1, 3 + 0 − 1.5) = (1.4, 2.35, 1.5)
+    #        GAE = (1.4 + 0.45·3.025, 2.35 + 0.45·1.5, 1.5) = (2.76125, 3.025, 1.5)
+    #        target = V + 0.8·GAE = (2.709, 3.42, 2.7)
+    # env 1: δ = (1.9, 2.8, 3.7); the cut stops the trace at t = 1: GAE = (1.9 + 0.45·2.8, 2.8, 3.7)
+    #        target = 0.8·GAE = (2.528, 2.24, 2.96)
+    expected = torch.tensor([[2.709, 2.528], [3.42, 2.24], [2.7, 2.96]])
+    out = td_lambda_targets(rewards, values, next_values, terminated, cut, gamma=0.9, lam=0.5, alpha=0.8)
+    assert torch.allclose(out, expected, atol=1e-5)
+
+
+def test_td_lambda_targets_match_the_reference_recursion_inside_an_episode():
+    torch.manual_seed(0)
+    T, n, gamma, lam, alpha = 6, 3, 0.99, 0.95, 0.95
+    rewards, values = torch.randn(T, n), torch.randn(T, n)
+    terminated = torch.zeros(T, n, dtype=torch.bool)
+    terminated[3, 1] = True
+    next_values = torch.cat([values[1:], torch.randn(1, n)])  # the successor is the next row
+    # the reference's td_values: val = α·δ + γλ(1 − term)·val, target = val + V
+    expected = torch.zeros(T, n)
+    val = torch.zeros(n)
+    for t in range(T - 1, -1, -1):
+        not_term = (~terminated[t]).float()
+        delta = rewards[t] + gamma * next_values[t] * not_term - values[t]
+        val = alpha * delta + gamma * lam * not_term * val
+        expected[t] = val + values[t]
+    no_cut = torch.zeros(T, n, dtype=torch.bool)
+    out = td_lambda_targets(rewards, values, next_values, terminated, no_cut, gamma, lam, alpha)
+    assert torch.allclose(out, expected, atol=1e-5)
+
+
+def test_awr_weights_exponentiate_and_clamp():
+    adv = torch.tensor([-1.0, 0.0, 0.2, 1.0])
+    # exp(−10), exp(0), exp(2), exp(10) = 22026 → clamped at 100
+    expected = torch.tensor([4.539993e-05, 1.0, 7.389056, 100.0])
+    assert torch.allclose(awr_weights(adv, beta=10.0, max_weight=100.0), expected, rtol=1e-5)
+
+
+def test_advantages_are_normalised_with_the_unbiased_std():
+    # mean 2, unbiased std 1
+    assert torch.allclose(normalize(torch.tensor([1.0, 2.0, 3.0])), torch.tensor([-1.0, 0.0, 1.0]), atol=1e-5)
+
+
+def test_actor_and_critic_losses_by_hand():
+    assert awr_actor_loss(torch.tensor([1.0, 2.0]), torch.tensor([3.0, 0.5])).item() == pytest.approx(2.0)
+    assert value_loss(torch.tensor([1.0, 2.0]), torch.tensor([0.0, 4.0])).item() == pytest.approx(2.5)
+
+
+# --- the algorithm ---------------------------------------------------------------------------------
+def test_episode_cuts_find_truncations_resets_and_the_buffer_end():
+    algo = make_algorithm(DAWR, {"buffer_size": 10})
+    rollout(algo, 3)  # one episode, truncated at t = 2
+    rollout(algo, 2)  # a fresh reset whose last step is not truncated
+    data = algo.buffer.ordered()
+    data["truncated"][4] = False
+    cut = DAWR._episode_cuts(data)
+    assert cut[:, 0].tolist() == [False, False, True, False, True]
+    assert cut.all(dim=1).tolist() == cut[:, 0].tolist()
+
+
+def test_update_step_counts_and_the_reference_critic_sampling(monkeypatch: pytest.MonkeyPatch):
+    algo = make_algorithm(DAWR, {"batch_size": 4, "replay_ratio": 8, "buffer_size": 10})
+    rollout(algo, 3)
+    metrics = algo.update(0)
+    # 3·4·8 / 4 = 24 actor steps, 24 // 4 = 6 critic steps
+    assert metrics["grad_steps"] == 24 and metrics["critic_grad_steps"] == 6
+    assert metrics["buffer_steps"] == 3 and 0.0 <= metrics["awr_clamped_frac"] <= 1.0
+
+    quirky = make_algorithm(DAWR, {"batch_size": 64, "reference_critic_sampling": True})
+    fixed = make_algorithm(DAWR, {"batch_size": 64})
+    # the reference draws critic rows from range(buffer steps) in the flattened (steps × envs) buffer
+    assert int(quirky._critic_indices(3, 12).max()) < 3
+    assert int(fixed._critic_indices(3, 12).max()) >= 3
+
+
+def test_warmup_trains_only_the_critic():
+    algo = make_algorithm(DAWR, {"batch_size": 4, "replay_ratio": 2, "n_critic_warmup_itr": 1})
+    rollout(algo, 3)
+    actor_before, critic_before = snapshot(algo.policy.network), snapshot(algo.critic)
+    metrics = algo.update(0)
+    assert metrics["grad_steps"] == 0 and "actor_loss" not in metrics
+    assert unchanged(actor_before, algo.policy.network)
+    assert not unchanged(critic_before, algo.critic)
+
+
+# --- through the harness ---------------------------------------------------------------------------
+def test_dawr_cell_resumes_exactly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    params = "batch_size = 32\nreplay_ratio = 2\nbuffer_size = 15\ncritic_dims = [32, 32, 32]"
+    reference = check_resume_matches(tmp_path, monkeypatch, "dawr", DAWR, params)
+    rows = reference.iterations()
+    assert all(r["grad_steps"] == 5 and r["critic_grad_steps"] == 1 for r in rows)
+    assert [r["buffer_steps"] for r in rows] == [10, 15, 15, 15]  # the buffer wrapped around
+    optimizers = reference.read_cell()["cell"]["config"]["optimizers"]
+    assert optimizers["actor"]["optimizer"] == "adapg" and optimizers["critic"]["optimizer"] == "adamw"
