@@ -8,12 +8,12 @@ import sys
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from adpo_bench.executors.base import Executor
 
-DEFAULT_SUITE = "smoke"
+DEFAULT_SUITE = "demo"
 RESULTS_ENV = "ADPO_BENCH_RESULTS"
 
 
@@ -159,12 +159,29 @@ def cmd_data_make(args: argparse.Namespace) -> int:
         close = difflib.get_close_matches(args.name, MAKERS, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise CliError(f"unknown data set {args.name!r}{hint} (known: {', '.join(sorted(MAKERS))})")
-    manifest = MAKERS[args.name].make(args.root, progress=not args.quiet)
+    maker = MAKERS[args.name]
+    manifest = None if args.force else _made_dataset(maker.dataset_id, args.root)
+    if manifest is not None:
+        print(f"{maker.dataset_id}: already made (--force to remake)")
+    else:
+        manifest = maker.make(args.root, progress=not args.quiet)
     print(
         f"{manifest['dataset_id']}: {manifest['total_episodes']} episodes, {manifest['total_steps']} steps, "
         f"sha256 {manifest['sha256']}"
     )
     return 0
+
+
+def _made_dataset(dataset_id: str, root: str | None) -> dict[str, Any] | None:
+    """The manifest of an already made data set whose data still matches its sha256, else None."""
+    from adpo_bench.datasets.minari_io import dataset_dir, read_manifest
+    from adpo_bench.fileio import file_sha256
+
+    manifest = read_manifest(dataset_id, root)
+    data = dataset_dir(dataset_id, root) / "data" / "main_data.hdf5"
+    if manifest is None or not data.exists() or file_sha256(data) != manifest["sha256"]:
+        return None
+    return manifest
 
 
 def cmd_data_list(args: argparse.Namespace) -> int:
@@ -286,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("name")
     q.add_argument("--root", help="data root (default $ADPO_BENCH_DATA or ~/.cache/adpo_bench/datasets)")
     q.add_argument("--quiet", action="store_true")
+    q.add_argument("--force", action="store_true", help="remake a data set that is already made")
     q.set_defaults(func=cmd_data_make)
     q = data_sub.add_parser("list", help="data sets the project can make")
     q.add_argument("--root")

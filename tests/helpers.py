@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +71,23 @@ lam = 0.9
 def without_timing(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The rows without wall-clock fields, which legitimately differ between runs."""
     return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+@contextlib.contextmanager
+def failing_update(cls: type, iteration: int, message: str = "stop here") -> Iterator[None]:
+    """Inside the block, ``cls.update`` raises FloatingPointError(``message``) at ``iteration``."""
+    original = cls.update
+
+    def failing(self: Any, it: int) -> dict[str, float]:
+        if it == iteration:
+            raise FloatingPointError(message)
+        return original(self, it)  # type: ignore[no-any-return]
+
+    cls.update = failing
+    try:
+        yield
+    finally:
+        cls.update = original
 
 
 def write_suite(folder: Path, n_iterations: int = 4, text: str = TINY_SUITE) -> Path:

@@ -12,10 +12,11 @@ from pathlib import Path
 
 import pytest
 
+from adpo_bench.algorithms.dppo import DPPO
 from adpo_bench.harness.run_cell import run_cell
 from adpo_bench.store.layout import DONE, FAILED, PARTIAL
 
-from .helpers import tiny_cell
+from .helpers import failing_update, tiny_cell, without_timing
 
 CURVE_KEYS = {
     "iteration",
@@ -28,12 +29,6 @@ CURVE_KEYS = {
     "n_episodes",
     "env_steps_per_s",
 }
-
-
-def _numbers(rows: list[dict]) -> list[dict]:
-    """The rows without wall-clock fields, which legitimately differ between runs."""
-    timing = {"wall_time", "env_steps_per_s", "rollout_s", "update_s", "rollout_env_steps_per_s"}
-    return [{k: v for k, v in r.items() if k not in timing} for r in rows]
 
 
 def test_cell_records_config_curve_and_summary(tmp_path: Path):
@@ -62,9 +57,9 @@ def test_same_seed_same_curve(tmp_path: Path):
     _, other_seed = tiny_cell(tmp_path / "c", seed=1)
     for d in (first, second, other_seed):
         run_cell(d)
-    assert _numbers(first.curve()) == _numbers(second.curve())
-    assert _numbers(first.iterations()) == _numbers(second.iterations())
-    assert _numbers(first.curve()) != _numbers(other_seed.curve())
+    assert without_timing(first.curve()) == without_timing(second.curve())
+    assert without_timing(first.iterations()) == without_timing(second.iterations())
+    assert without_timing(first.curve()) != without_timing(other_seed.curve())
 
 
 def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path: Path):
@@ -87,28 +82,17 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path: Path):
     summary = run_cell(cell_dir)
     assert cell_dir.status() == DONE
     assert [r["exact"] for r in summary["resumes"]] == [True]
-    assert _numbers(cell_dir.curve()) == _numbers(reference.curve())
-    assert _numbers(cell_dir.iterations()) == _numbers(reference.iterations())
+    assert without_timing(cell_dir.curve()) == without_timing(reference.curve())
+    assert without_timing(cell_dir.iterations()) == without_timing(reference.iterations())
     assert cell_dir.curve()[: len(recorded)] == recorded  # nothing recorded before the kill was lost
 
 
-def test_failed_cell_is_recorded_and_its_checkpoint_kept(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_failed_cell_is_recorded_and_its_checkpoint_kept(tmp_path: Path):
     _, cell_dir = tiny_cell(tmp_path, n_iterations=6)
-    from adpo_bench.algorithms.dppo import DPPO
-
-    original = DPPO.update
-
-    def failing_update(self, iteration):
-        if iteration == 3:
-            raise FloatingPointError("loss became NaN")
-        return original(self, iteration)
-
-    monkeypatch.setattr(DPPO, "update", failing_update)
-    with pytest.raises(FloatingPointError):
+    with failing_update(DPPO, 3, "loss became NaN"), pytest.raises(FloatingPointError):
         run_cell(cell_dir)
     assert cell_dir.status() == FAILED
     assert "loss became NaN" in cell_dir.failure()["error"]
     assert cell_dir.checkpoint_pt.exists() and len(cell_dir.curve()) == 2
-    monkeypatch.setattr(DPPO, "update", original)
     run_cell(cell_dir)
     assert cell_dir.status() == DONE and cell_dir.failure() is None

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from adpo_bench import registry
-from adpo_bench.cli import main
+from adpo_bench.cli import build_parser, main
 from adpo_bench.specs import CheckpointSpec
 
 from .helpers import write_suite
@@ -25,6 +25,10 @@ def test_list(capsys):
     assert main(["list", "optimizers"]) == 0
     out = capsys.readouterr().out
     assert "adapg" in out and "adamw" in out and "adpo-bench" in out
+
+
+def test_run_all_runs_the_demo_suite_by_default():
+    assert build_parser().parse_args(["run", "--all"]).suite == "demo"
 
 
 def test_bad_suite_file(tmp_path: Path, capsys):
@@ -105,3 +109,25 @@ def test_run_status_and_leaderboard(tmp_path: Path, capsys):
     assert main(["leaderboard", "--results", str(results), "--output", str(boards)]) == 0
     assert (boards / "tiny" / "README.md").read_bytes() == readme
     assert b"dppo+adapg" in readme
+
+
+def test_data_make_skips_a_data_set_already_made_and_remakes_a_corrupt_one(tmp_path: Path, capsys):
+    assert main(["data", "make", "reach-medium", "--root", str(tmp_path), "--quiet"]) == 0
+    first = capsys.readouterr().out
+    assert "already made" not in first
+    data = next(tmp_path.rglob("main_data.hdf5"))
+    made_at = data.stat().st_mtime_ns
+
+    assert main(["data", "make", "reach-medium", "--root", str(tmp_path), "--quiet"]) == 0
+    assert "already made" in capsys.readouterr().out
+    assert data.stat().st_mtime_ns == made_at
+
+    with data.open("r+b") as f:
+        f.seek(-16, os.SEEK_END)
+        tail = f.read(16)
+        f.seek(-16, os.SEEK_END)
+        f.write(bytes(b ^ 0xFF for b in tail))
+    assert main(["data", "make", "reach-medium", "--root", str(tmp_path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "already made" not in out
+    assert out.splitlines()[-1] == first.splitlines()[-1]  # remade, deterministically

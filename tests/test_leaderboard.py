@@ -112,3 +112,11 @@ def test_the_fixed_store_gives_the_expected_verdicts(fixed_store: ResultStore, t
     # adapg's curves rise faster on every seed: 5v5 with complete separation, Holm over 4 cells
     assert text.count("**above** (PoI 1.00") == 4
     assert "| hopper | above / Y | above / Y |" in text
+
+
+def test_files_a_regeneration_no_longer_writes_are_removed(fixed_store: ResultStore, tmp_path: Path):
+    folder = write_leaderboard(fixed_store, "fixed", tmp_path)
+    (folder / "sensitivity.csv").write_text("stale\n")
+    (folder / "curves" / "old-task.png").write_bytes(b"stale")
+    write_leaderboard(fixed_store, "fixed", tmp_path)
+    assert not (folder / "sensitivity.csv").exists() and not (folder / "curves" / "old-task.png").exists()

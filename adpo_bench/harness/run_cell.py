@@ -149,7 +149,7 @@ class CellRunner:
         self.eval_envs.close()
 
     def _evaluate(self, progress: Progress) -> dict[str, Any]:
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(self.cell.seed + EVAL_SEED_OFFSET + progress.iteration)
             stats = self.eval_envs.evaluate(self.algo, self.cell.seed + EVAL_SEED_OFFSET, self.eval_steps)
         return {"iteration": progress.iteration, "env_steps": progress.env_steps, **_episode_row(self.task, stats)}

@@ -101,7 +101,7 @@ def _interval(mean: float | None, low: float | None, high: float | None) -> str:
 
 
 def _study_section(results: SuiteResults, rows: list[dict[str, Any]]) -> list[str]:
-    if not any(r["study"] is not None for r in rows):
+    if not rows:
         return []
     algorithms = ordered_algorithms(results.algorithms)
     lookup = {(r["task"], r["algorithm"]): r for r in rows}
@@ -110,7 +110,7 @@ def _study_section(results: SuiteResults, rows: list[dict[str, Any]]) -> list[st
         cells = []
         for a in algorithms:
             r = lookup.get((task, a))
-            cells.append("–" if r is None else f"{r['ours']} / {r['study'] or '–'}")
+            cells.append("–" if r is None else f"{r['ours']} / {r['study']}")
         table.append([task, *cells])
     agreeing = [r["agree"] for r in rows if r["agree"] is not None]
     summary = f"{sum(agreeing)} of {len(agreeing)} comparable cells agree."
@@ -118,7 +118,7 @@ def _study_section(results: SuiteResults, rows: list[dict[str, Any]]) -> list[st
         "### Beside the study's Table 1",
         "",
         "Each cell: our verdict / the study's mark (Y = above, -- = on par, read from its curves; "
-        "– where the study has no such cell). " + summary,
+        "– where the study has no such task). " + summary,
         "",
         _markdown_table(["task", *[column_name(a, "adapg") for a in algorithms]], table),
         "",
@@ -300,7 +300,8 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
     aggregates = aggregate_rows(results)
     sensitivity = sensitivity_rows(results)
     markdown = render_markdown(results, cells, ranked, study, aggregates, sensitivity)
-    atomic_write_bytes(folder / "README.md", markdown.encode())
+    written = [folder / "README.md"]
+    atomic_write_bytes(written[0], markdown.encode())
     tables = {
         "verdicts": verdict_rows(cells),
         "rankings": ranked,
@@ -311,10 +312,16 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
     }
     for name, rows in tables.items():
         if rows:
-            atomic_write_bytes(folder / f"{name}.csv", _csv(rows))
+            written.append(folder / f"{name}.csv")
+            atomic_write_bytes(written[-1], _csv(rows))
     for task in results.tasks:
         if results.select(task=task):
-            plot_task(results, task, folder / "curves" / f"{task}.png")
+            written.append(folder / "curves" / f"{task}.png")
+            plot_task(results, task, written[-1])
             if sensitivity:
-                plot_sensitivity(results, sensitivity, task, folder / "curves" / f"sensitivity-{task}.png")
+                written.append(folder / "curves" / f"sensitivity-{task}.png")
+                plot_sensitivity(results, sensitivity, task, written[-1])
+    for stale in [*folder.glob("*.csv"), *folder.glob("*.md"), *folder.glob("curves/*.png")]:
+        if stale not in written:
+            stale.unlink()
     return folder

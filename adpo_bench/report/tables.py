@@ -105,18 +105,18 @@ def study_rows(cells: list[VerdictCell]) -> list[dict[str, Any]]:
     """Our verdict of the `adapg` arm beside the study's Table 1, cell by cell."""
     rows = []
     for c in cells:
-        if c.arm != "adapg":
-            continue
         mark = TABLE1.get((c.task, c.algorithm))
+        if c.arm != "adapg" or mark is None:
+            continue
         ours = c.verdict.label if c.verdict is not None else "no data"
         rows.append(
             {
                 "task": c.task,
                 "algorithm": c.algorithm,
                 "study": mark,
-                "study_label": STUDY_LABEL.get(mark or "", ""),
+                "study_label": STUDY_LABEL[mark],
                 "ours": ours,
-                "agree": None if mark is None or c.verdict is None else STUDY_LABEL[mark] == ours,
+                "agree": None if c.verdict is None else STUDY_LABEL[mark] == ours,
             }
         )
     return rows

@@ -17,7 +17,7 @@ from adpo_bench.checkpoints.io import load_checkpoint
 from adpo_bench.harness.run_cell import run_cell
 from adpo_bench.store.layout import DONE, FAILED, CellDir
 
-from ..helpers import algorithm_suite, tiny_cell, without_timing
+from ..helpers import algorithm_suite, failing_update, tiny_cell, without_timing
 
 OptimizerRequest = tuple[str, float, dict[str, Any]]
 
@@ -111,7 +111,6 @@ def unchanged(before: list[Tensor], module: nn.Module) -> bool:
 
 def check_resume_matches(
     tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
     algorithm: str,
     cls: type[Algorithm],
     params: str,
@@ -125,18 +124,9 @@ def check_resume_matches(
     assert reference.status() == DONE
 
     _, resumed = tiny_cell(tmp_path / "resumed", 4, arm, text=text)
-    original = cls.update
-
-    def failing(self: Any, iteration: int) -> dict[str, float]:
-        if iteration == 2:
-            raise FloatingPointError("stop here")
-        return original(self, iteration)
-
-    monkeypatch.setattr(cls, "update", failing)
-    with pytest.raises(FloatingPointError):
+    with failing_update(cls, 2), pytest.raises(FloatingPointError):
         run_cell(resumed)
     assert resumed.status() == FAILED and len(resumed.curve()) == 2
-    monkeypatch.setattr(cls, "update", original)
     run_cell(resumed)
     assert resumed.status() == DONE
     assert without_timing(resumed.curve()) == without_timing(reference.curve())

@@ -105,9 +105,9 @@ def test_warmup_trains_only_the_critic():
 
 
 # --- through the harness ---------------------------------------------------------------------------
-def test_dawr_cell_resumes_exactly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_dawr_cell_resumes_exactly(tmp_path: Path):
     params = "batch_size = 32\nreplay_ratio = 2\nbuffer_size = 15\ncritic_dims = [32, 32, 32]"
-    reference = check_resume_matches(tmp_path, monkeypatch, "dawr", DAWR, params)
+    reference = check_resume_matches(tmp_path, "dawr", DAWR, params)
     rows = reference.iterations()
     assert all(r["grad_steps"] == 5 and r["critic_grad_steps"] == 1 for r in rows)
     assert [r["buffer_steps"] for r in rows] == [10, 15, 15, 15]  # the buffer wrapped around

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 import torch
 from torch import Tensor, nn
 
@@ -80,8 +79,8 @@ def test_dipo_warmup_trains_only_the_critic_and_acts_with_the_target_actor():
     assert torch.equal(acted, target)
 
 
-def test_dipo_cell_resumes_exactly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_dipo_cell_resumes_exactly(tmp_path: Path):
     params = "batch_size = 16\nreplay_ratio = 1\nn_critic_warmup_itr = 1\nbuffer_size = 800\ncritic_dims = [32, 32]"
-    reference = check_resume_matches(tmp_path, monkeypatch, "dipo", DIPO, params)
+    reference = check_resume_matches(tmp_path, "dipo", DIPO, params)
     record = reference.read_cell()["cell"]["config"]["optimizers"]
     assert record["actor"]["optimizer"] == "adapg" and record["action"]["optimizer"] == "adamw"

@@ -61,6 +61,6 @@ def test_dql_update_trains_both_networks_after_warmup():
     assert {"bc_loss", "q_loss"} <= set(metrics)
 
 
-def test_dql_cell_resumes_exactly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_dql_cell_resumes_exactly(tmp_path: Path):
     params = "batch_size = 16\nreplay_ratio = 1\nn_critic_warmup_itr = 1\nbuffer_size = 800\ncritic_dims = [32, 32]"
-    check_resume_matches(tmp_path, monkeypatch, "dql", DQL, params)
+    check_resume_matches(tmp_path, "dql", DQL, params)

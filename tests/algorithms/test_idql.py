@@ -98,12 +98,12 @@ def test_warmup_steps_the_critics_and_the_target_but_not_the_actor():
     assert metrics["actor_grad_steps"] == 3 and not unchanged(actor, algo.policy.network)
 
 
-def test_idql_cell_resumes_exactly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_idql_cell_resumes_exactly(tmp_path: Path):
     params = (
         "batch_size = 32\nreplay_ratio = 2\nbuffer_size = 15\nnum_sample = 3\nn_critic_warmup_itr = 1\n"
         "critic_dims = [32, 32, 32]"
     )
-    reference = check_resume_matches(tmp_path, monkeypatch, "idql", IDQL, params)
+    reference = check_resume_matches(tmp_path, "idql", IDQL, params)
     rows = reference.iterations()
     assert [r["actor_grad_steps"] for r in rows] == [0, 5, 5, 5] and all(r["grad_steps"] == 5 for r in rows)
     optimizers = reference.read_cell()["cell"]["config"]["optimizers"]

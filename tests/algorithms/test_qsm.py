@@ -53,6 +53,6 @@ def test_critic_target_uses_a_noisy_sample_of_the_current_policy(monkeypatch: py
     ]
 
 
-def test_qsm_cell_resumes_exactly(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_qsm_cell_resumes_exactly(tmp_path: Path):
     params = "batch_size = 16\nreplay_ratio = 1\nn_critic_warmup_itr = 1\nbuffer_size = 100\ncritic_dims = [32, 32]"
-    check_resume_matches(tmp_path, monkeypatch, "qsm", QSM, params)
+    check_resume_matches(tmp_path, "qsm", QSM, params)
