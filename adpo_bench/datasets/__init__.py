@@ -26,22 +26,13 @@ def _reach_medium(*args: Any, **kwargs: Any) -> dict[str, Any]:
     return make_reach_medium(*args, **kwargs)
 
 
-def _hopper_medium(*args: Any, **kwargs: Any) -> dict[str, Any]:
-    from adpo_bench.datasets.mujoco_medium import make_hopper_medium
+def _mujoco_medium(task: str) -> Callable[..., dict[str, Any]]:
+    def make(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        from adpo_bench.datasets.mujoco_medium import make_medium
 
-    return make_hopper_medium(*args, **kwargs)
+        return make_medium(task, *args, **kwargs)
 
-
-def _walker2d_medium(*args: Any, **kwargs: Any) -> dict[str, Any]:
-    from adpo_bench.datasets.mujoco_medium import make_walker2d_medium
-
-    return make_walker2d_medium(*args, **kwargs)
-
-
-def _halfcheetah_medium(*args: Any, **kwargs: Any) -> dict[str, Any]:
-    from adpo_bench.datasets.mujoco_medium import make_halfcheetah_medium
-
-    return make_halfcheetah_medium(*args, **kwargs)
+    return make
 
 
 MAKERS: dict[str, DatasetMaker] = {
@@ -56,21 +47,21 @@ MAKERS: dict[str, DatasetMaker] = {
         "hopper-medium",
         "adpo_bench/hopper/medium-v0",
         "hopper",
-        _hopper_medium,
+        _mujoco_medium("hopper"),
         "1M transitions of an SB3 SAC policy stopped at return 1200 on Hopper-v5 (needs [behaviour]; ~50 min)",
     ),
     "walker2d-medium": DatasetMaker(
         "walker2d-medium",
         "adpo_bench/walker2d/medium-v0",
         "walker2d",
-        _walker2d_medium,
+        _mujoco_medium("walker2d"),
         "1M transitions of an SB3 SAC policy stopped at return 1700 on Walker2d-v5 (needs [behaviour]; ~50 min)",
     ),
     "halfcheetah-medium": DatasetMaker(
         "halfcheetah-medium",
         "adpo_bench/halfcheetah/medium-v0",
         "halfcheetah",
-        _halfcheetah_medium,
+        _mujoco_medium("halfcheetah"),
         "1M transitions of an SB3 SAC policy stopped at return 4000 on HalfCheetah-v5 (needs [behaviour]; ~50 min)",
     ),
 }

@@ -238,36 +238,6 @@ def make_medium(
     return write_medium(task, episodes, behaviour=info.to_dict(), rollout=rollout, root=root)
 
 
-def make_hopper_medium(
-    root: str | Path | None = None,
-    *,
-    n_transitions: int = N_TRANSITIONS,
-    seed: int = DEFAULT_SEED,
-    progress: bool = True,
-) -> dict[str, Any]:
-    return make_medium("hopper", root, n_transitions=n_transitions, seed=seed, progress=progress)
-
-
-def make_walker2d_medium(
-    root: str | Path | None = None,
-    *,
-    n_transitions: int = N_TRANSITIONS,
-    seed: int = DEFAULT_SEED,
-    progress: bool = True,
-) -> dict[str, Any]:
-    return make_medium("walker2d", root, n_transitions=n_transitions, seed=seed, progress=progress)
-
-
-def make_halfcheetah_medium(
-    root: str | Path | None = None,
-    *,
-    n_transitions: int = N_TRANSITIONS,
-    seed: int = DEFAULT_SEED,
-    progress: bool = True,
-) -> dict[str, Any]:
-    return make_medium("halfcheetah", root, n_transitions=n_transitions, seed=seed, progress=progress)
-
-
 def load_remote_medium(task: str, root: str | Path | None = None) -> Transitions:
     """Minari's ``mujoco/<task>/medium-v0``, downloaded if not yet local (raises DatasetError offline)."""
     if task not in REMOTE_IDS:

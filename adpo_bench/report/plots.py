@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -44,12 +45,7 @@ def plot_task(results: SuiteResults, task: str, path: Path) -> None:
     ax.set_xlabel("env steps")
     ax.set_ylabel(METRIC_LABELS.get(results.metrics[task], results.metrics[task]))
     ax.set_title(f"{results.suite}: {task} (mean ± 1 std over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, metadata={"Software": None})
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 def plot_sensitivity(results: SuiteResults, rows: list[dict], task: str, path: Path) -> None:
@@ -92,6 +88,11 @@ def plot_sensitivity(results: SuiteResults, rows: list[dict], task: str, path: P
     ax.set_xlabel(results.sweep["parameter"])
     ax.set_ylabel(f"final {METRIC_LABELS.get(results.metrics[task], results.metrics[task])}")
     ax.set_title(f"{results.suite}: {task} (mean, 95% CI over seeds)")
+    _save(fig, ax, path)
+
+
+def _save(fig: Any, ax: Any, path: Path) -> None:
+    """Grid, legend and a PNG without the matplotlib version in its metadata (so bytes are stable)."""
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
