@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import importlib
 import os
+from collections.abc import Iterator
+from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
+
+from adpo_bench import registry  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -16,3 +21,13 @@ torch.set_num_threads(1)
 def _isolated_data(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ADPO_BENCH_DATA", str(tmp_path_factory.getbasetemp() / "datasets"))
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+
+
+@pytest.fixture
+def plugin_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """A folder on sys.path for throwaway distributions; the registries forget them afterwards."""
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    yield tmp_path
+    for reg in registry.ALL.values():
+        reg.refresh()

@@ -105,3 +105,17 @@ def tiny_cell(
     cell_dir = ResultStore(folder / "results").cell_dir(suite.name, cell.relpath)
     prepare_cell(cell_dir, cell)
     return cell, cell_dir
+
+
+def make_distribution(root: Path, name: str, entry_points: dict[str, dict[str, str]], module_source: str = "") -> None:
+    """Write ``name-0.1.dist-info`` (and an optional module ``name_plugin``) under ``root``."""
+    dist_info = root / f"{name}-0.1.dist-info"
+    dist_info.mkdir(parents=True)
+    (dist_info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    lines = []
+    for group, entries in entry_points.items():
+        lines.append(f"[{group}]")
+        lines += [f"{k} = {v}" for k, v in entries.items()]
+    (dist_info / "entry_points.txt").write_text("\n".join(lines) + "\n")
+    if module_source:
+        (root / f"{name.replace('-', '_')}_plugin.py").write_text(module_source)

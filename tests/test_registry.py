@@ -13,28 +13,7 @@ from adpo_bench import registry
 from adpo_bench.harness.run_cell import optimizer_factory
 from adpo_bench.registry import Registry, RegistryError
 
-
-def make_distribution(root: Path, name: str, entry_points: dict[str, dict[str, str]], module_source: str = "") -> None:
-    """Write ``name-0.1.dist-info`` (and an optional module ``name_plugin``) under ``root``."""
-    dist_info = root / f"{name}-0.1.dist-info"
-    dist_info.mkdir(parents=True)
-    (dist_info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
-    lines = []
-    for group, entries in entry_points.items():
-        lines.append(f"[{group}]")
-        lines += [f"{k} = {v}" for k, v in entries.items()]
-    (dist_info / "entry_points.txt").write_text("\n".join(lines) + "\n")
-    if module_source:
-        (root / f"{name.replace('-', '_')}_plugin.py").write_text(module_source)
-
-
-@pytest.fixture
-def plugin_root(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    monkeypatch.syspath_prepend(str(tmp_path))
-    importlib.invalidate_caches()
-    yield tmp_path
-    for reg in registry.ALL.values():
-        reg.refresh()
+from .helpers import make_distribution
 
 
 def fresh(group: str) -> Registry:
