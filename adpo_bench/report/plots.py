@@ -52,6 +52,7 @@ def plot_sensitivity(results: SuiteResults, rows: list[dict], task: str, path: P
     """Final score against the swept value, per algorithm, with the baseline as a horizontal band."""
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
     colours = plt.get_cmap("tab10")
+    sweep: dict[str, Any] = results.sweep or {}
     values = [r["value"] for r in rows if r["task"] == task and r["value"] is not None]
     log_x = all(v > 0 for v in values) and max(values) / min(values) > 100
     for i, algorithm in enumerate(ordered_algorithms(results.algorithms)):
@@ -76,7 +77,7 @@ def plot_sensitivity(results: SuiteResults, rows: list[dict], task: str, path: P
             linestyle="--",
             color=colour,
             capsize=3,
-            label=f"{algorithm}+{results.sweep['arm']}",
+            label=f"{algorithm}+{sweep['arm']}",
         )
         for base in (r for r in mine if r["value"] is None):
             ax.axhline(
@@ -85,7 +86,7 @@ def plot_sensitivity(results: SuiteResults, rows: list[dict], task: str, path: P
             ax.axhspan(base["final_ci_low"], base["final_ci_high"], color=colour, alpha=0.1, linewidth=0)
     if log_x:
         ax.set_xscale("log")
-    ax.set_xlabel(results.sweep["parameter"])
+    ax.set_xlabel(sweep["parameter"])
     ax.set_ylabel(f"final {METRIC_LABELS.get(results.metrics[task], results.metrics[task])}")
     ax.set_title(f"{results.suite}: {task} (mean, 95% CI over seeds)")
     _save(fig, ax, path)

@@ -40,7 +40,7 @@ def _task_rng(seed: int, task: str) -> np.random.Generator:
 
 def stratified_bootstrap_ci(
     scores_by_task: Mapping[str, Scores],
-    statistic: Callable[[Mapping[str, np.ndarray]], float],
+    statistic: Callable[[Mapping[str, np.ndarray]], float | np.ndarray],
     *,
     confidence: float = 0.95,
     n_resamples: int = 2000,

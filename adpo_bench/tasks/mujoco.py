@@ -72,7 +72,7 @@ class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
     @property
     def simulator_state(self) -> dict[str, Any]:
         """The simulator's full integration state, the time-limit counter and the reset RNG."""
-        base = self.env.unwrapped
+        base: Any = self.env.unwrapped  # a MujocoEnv: .model and .data
         physics = np.empty(mujoco.mj_stateSize(base.model, INTEGRATION_STATE))
         mujoco.mj_getState(base.model, base.data, physics, INTEGRATION_STATE)
         return {
@@ -83,7 +83,7 @@ class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
 
     @simulator_state.setter
     def simulator_state(self, state: dict[str, Any]) -> None:
-        base = self.env.unwrapped
+        base: Any = self.env.unwrapped
         mujoco.mj_setState(base.model, base.data, np.asarray(state["physics"], dtype=np.float64), INTEGRATION_STATE)
         mujoco.mj_forward(base.model, base.data)
         self.env.set_wrapper_attr("_elapsed_steps", state["elapsed_steps"])
