@@ -174,12 +174,14 @@ def cmd_data_make(args: argparse.Namespace) -> int:
 
 def _made_dataset(dataset_id: str, root: str | None) -> dict[str, Any] | None:
     """The manifest of an already made data set whose data still matches its sha256, else None."""
-    from adpo_bench.datasets.minari_io import dataset_dir, read_manifest
-    from adpo_bench.fileio import file_sha256
+    from adpo_bench.datasets.minari_io import DatasetError, check_intact, read_manifest
 
     manifest = read_manifest(dataset_id, root)
-    data = dataset_dir(dataset_id, root) / "data" / "main_data.hdf5"
-    if manifest is None or not data.exists() or file_sha256(data) != manifest["sha256"]:
+    if manifest is None:
+        return None
+    try:
+        check_intact(dataset_id, manifest, root)
+    except DatasetError:
         return None
     return manifest
 

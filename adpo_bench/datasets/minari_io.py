@@ -141,7 +141,7 @@ def write_dataset(
         )
     manifest = {
         "dataset_id": dataset_id,
-        "sha256": file_sha256(target / "data" / "main_data.hdf5"),
+        "sha256": file_sha256(data_file(dataset_id, base)),
         "total_episodes": len(episodes),
         "total_steps": int(sum(len(ep.actions) for ep in episodes)),
         "provenance": provenance,
@@ -153,6 +153,24 @@ def write_dataset(
 def read_manifest(dataset_id: str, root: str | Path | None = None) -> dict[str, Any] | None:
     path = dataset_dir(dataset_id, root) / MANIFEST
     return json.loads(path.read_text()) if path.exists() else None
+
+
+def data_file(dataset_id: str, root: str | Path | None = None) -> Path:
+    """The HDF5 file that holds a data set's episodes."""
+    return dataset_dir(dataset_id, root) / "data" / "main_data.hdf5"
+
+
+def check_intact(dataset_id: str, manifest: dict[str, Any], root: str | Path | None = None) -> None:
+    """Raise DatasetError unless the data file is there and matches the manifest's sha256."""
+    path = data_file(dataset_id, root)
+    if not path.exists():
+        raise DatasetError(f"data set {dataset_id!r} has lost its data file {path}; remake it")
+    actual = file_sha256(path)
+    if actual != manifest["sha256"]:
+        raise DatasetError(
+            f"data set {dataset_id!r} is corrupt: sha256 {actual[:12]}… does not match its "
+            f"manifest's {manifest['sha256'][:12]}…; remake it"
+        )
 
 
 def load_transitions(
@@ -168,12 +186,7 @@ def load_transitions(
         )
     manifest = read_manifest(dataset_id, base)
     if verify and manifest is not None:
-        actual = file_sha256(target / "data" / "main_data.hdf5")
-        if actual != manifest["sha256"]:
-            raise DatasetError(
-                f"data set {dataset_id!r} is corrupt: sha256 {actual[:12]}… does not match its "
-                f"manifest's {manifest['sha256'][:12]}…; remake it"
-            )
+        check_intact(dataset_id, manifest, base)
     with _minari_at(base) as minari:
         try:
             dataset = minari.load_dataset(dataset_id, download=download)
