@@ -84,6 +84,11 @@ class DoubleQActorCritic(ReplayAlgorithm):
         self.gamma = ctx.gamma
         self.n_grad_steps = grad_steps_per_iteration(ctx.n_steps, ctx.n_envs, cfg.batch_size, cfg.replay_ratio)
 
+    @torch.no_grad()
+    def act(self, obs: Tensor, *, deterministic: bool) -> tuple[Tensor, dict[str, Tensor]]:
+        """Act with the actor's own samples (DIPO overrides this to act with its EMA actor)."""
+        return self._sample(obs, deterministic), {}
+
     def _sample(self, obs: Tensor, deterministic: bool, network: nn.Module | None = None, clip: bool = True) -> Tensor:
         """Actions of the policy (denoised by ``network`` if given, else the actor) with the Config's
         sampling noise; differentiable unless called under no_grad, and unclamped with ``clip=False``."""

@@ -57,10 +57,6 @@ class DQL(DoubleQActorCritic):
     def __init__(self, ctx: AlgorithmContext) -> None:
         super().__init__(ctx, capacity_steps=max(1, ctx.config.buffer_size // ctx.n_envs))
 
-    @torch.no_grad()
-    def act(self, obs: Tensor, *, deterministic: bool) -> tuple[Tensor, dict[str, Tensor]]:
-        return self._sample(obs, deterministic), {}
-
     def _actor_loss(self, obs: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
         cfg: DQLConfig = self.config
         # a_new carries the gradient of all K denoising steps; as in the reference it is not clamped

@@ -61,10 +61,6 @@ class QSM(DoubleQActorCritic):
     def __init__(self, ctx: AlgorithmContext) -> None:
         super().__init__(ctx, capacity_steps=ctx.config.buffer_size)
 
-    @torch.no_grad()
-    def act(self, obs: Tensor, *, deterministic: bool) -> tuple[Tensor, dict[str, Tensor]]:
-        return self._sample(obs, deterministic), {}
-
     def _actor_loss(self, obs: Tensor, actions: Tensor) -> Tensor:
         t = torch.randint(0, self.policy.denoising_steps, (actions.shape[0],), device=actions.device)
         x_t = self.policy.q_sample(actions, t, torch.randn_like(actions))
