@@ -12,21 +12,68 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from adpo_bench.executors.base import Executor
+    from adpo_bench.store.layout import CellDir, ResultStore
 
 DEFAULT_SUITE = "demo"
 RESULTS_ENV = "ADPO_BENCH_RESULTS"
+EXECUTOR_ARGUMENTS = ("workers", "threads")  # every executor gets these from --workers and --threads
 
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
+# The least value of every count a command takes, by its argparse dest; None (not given) passes.
+COUNT_MINIMUMS = {
+    "workers": 1,
+    "threads": 1,
+    "episodes": 1,
+    "envs": 1,
+    "window": 1,
+    "updates": 1,
+    "denoising_steps": 1,
+    "seed": 0,
+    "seeds": 0,
+}
+
+
+def check_counts(args: argparse.Namespace) -> None:
+    """Refuse a count below its least value (``--episodes 0``) before the command starts."""
+    for dest, least in COUNT_MINIMUMS.items():
+        value = getattr(args, dest, None)
+        for number in value if isinstance(value, list) else [value]:
+            if number is not None and number < least:
+                flag = "--" + dest.replace("_", "-")
+                raise CliError(f"{flag} must be >= {least}, got {number}")
+
+
 def _results(args: argparse.Namespace) -> Path:
     return Path(args.results or os.environ.get(RESULTS_ENV, "results"))
 
 
+def _leaderboards(folder: str | None, store: ResultStore) -> Path:
+    """The folder the user named, else the store's own ``<results>/leaderboards``."""
+    return Path(folder) if folder else store.leaderboards()
+
+
 # --- list ----------------------------------------------------------------------------------
+def list_suites() -> None:
+    """The built-in suites with their size, description and expected time; reads TOML, imports no torch."""
+    from adpo_bench.harness.suite import builtin_suites, load_suite
+
+    print("suites:")
+    for name in sorted(builtin_suites()):
+        suite = load_suite(name)
+        cells = len(suite.tasks) * len(suite.algorithms) * len(suite.arms) * len(suite.seeds)
+        print(f"  {name:<24} {cells:>4} cells  {suite.description}")
+        if suite.expected_time:
+            print(f"  {'':<24} {'':>4}        expected: {suite.expected_time}")
+
+
 def cmd_list(args: argparse.Namespace) -> int:
+    if args.kind == "suites":
+        list_suites()
+        return 0
     from adpo_bench import registry
 
     kinds = [args.kind] if args.kind else list(registry.ALL)
@@ -37,33 +84,84 @@ def cmd_list(args: argparse.Namespace) -> int:
         for name in reg.names():
             origin = reg.distribution(name)
             note = f"  [unusable: {problems[name]}]" if name in problems else ""
+            if kind == "tasks" and not note:
+                missing = reg.get(name).missing()
+                note = f"  [unavailable here: {missing}]" if missing else ""
             print(f"  {name:<24} ({origin}){note}")
+    if not args.kind:
+        list_suites()
     return 0
 
 
 # --- run -----------------------------------------------------------------------------------
+def option_value(text: str) -> bool | int | float | str:
+    """An ``--executor-option`` value typed: true/false, an int, a float, else the string itself."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def executor_options(executor: str, factory: Any, given: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings as typed keyword arguments the executor accepts."""
+    import difflib
+    import inspect
+
+    try:
+        parameters = dict(inspect.signature(factory).parameters)
+    except (TypeError, ValueError):
+        parameters = {}
+    open_ended = not parameters or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
+    named = [
+        n for n, p in parameters.items() if p.kind is not inspect.Parameter.VAR_KEYWORD and n not in EXECUTOR_ARGUMENTS
+    ]
+    options: dict[str, Any] = {}
+    for text in given:
+        key, sep, value = text.partition("=")
+        if not sep or not key:
+            raise CliError(f"--executor-option {text!r} is not KEY=VALUE")
+        if key in EXECUTOR_ARGUMENTS:
+            raise CliError(f"--executor-option {key}: set it with --{key}")
+        if key in options:
+            raise CliError(f"--executor-option {key} is given twice")
+        if key not in named and not open_ended:
+            close = difflib.get_close_matches(key, named, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            takes = ", ".join(named) or "no options"
+            raise CliError(
+                f"--executor-option {key}: the {executor} executor takes no such option{hint} (it takes {takes})"
+            )
+        options[key] = option_value(value)
+    return options
+
+
 def _executor(args: argparse.Namespace, workers: int) -> Executor:
     from adpo_bench import registry
 
     factory = registry.executors.get(args.executor)
-    options = dict(opt.split("=", 1) for opt in args.executor_option)
+    options = executor_options(args.executor, factory, args.executor_option)
     return factory(workers=workers, threads=args.threads, **options)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from adpo_bench.harness.driver import run_suite
+    from adpo_bench.harness.driver import RUNNING_ELSEWHERE, run_suite
     from adpo_bench.harness.plan import plan, select
     from adpo_bench.harness.suite import load_suite
     from adpo_bench.report.leaderboard import write_leaderboard
+    from adpo_bench.report.terminal import suite_verdicts
     from adpo_bench.store.layout import ResultStore
 
     filters = (args.algorithm, args.optimizer, args.task, args.seeds)
     if not args.all and not any(filters):
         raise CliError("nothing selected: pass --all, or --algorithm/--optimizer/--task/--seeds to pick cells")
-    suite = load_suite(args.suite)
+    suite = load_suite(args.suite)  # a suite's own execution.workers is checked as it is read
     workers = args.workers if args.workers is not None else int(suite.execution["workers"])
-    if workers < 1:
-        raise CliError(f"--workers must be >= 1, got {workers}")
     cells = plan(suite)
     chosen = select(cells, algorithms=args.algorithm, arms=args.optimizer, tasks=args.task, seeds=args.seeds)
     store = ResultStore(_results(args))
@@ -79,32 +177,56 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     skipped = ", ".join(f"{n} {s}" for s, n in sorted(report.skipped.items())) or "none"
+    diverged = f" ({report.diverged} diverged)" if report.diverged else ""
     print(
-        f"{suite.name}: {report.selected} of {report.planned} cells selected; ran {report.succeeded}, "
+        f"{suite.name}: {report.selected} of {report.planned} cells selected; ran {report.succeeded}{diverged}, "
         f"failed {len(report.failed)}, skipped {skipped}"
     )
     for label, error in report.failed:
         print(f"  failed: {label}: {error}")
+    if report.skipped[RUNNING_ELSEWHERE]:
+        print(f"  {report.skipped[RUNNING_ELSEWHERE]} cell(s) {RUNNING_ELSEWHERE}: another process holds them")
     if not args.no_leaderboard:
-        folder = write_leaderboard(store, suite.name, args.leaderboards)
+        folder = write_leaderboard(store, suite.name, _leaderboards(args.leaderboards, store))
+        print(suite_verdicts(store, suite.name))
         print(f"leaderboard: {folder / 'README.md'}")
     return 1 if report.failed else 0
 
 
 def cmd_cell_run(args: argparse.Namespace) -> int:
+    from adpo_bench.executors.base import BUSY_EXIT
     from adpo_bench.harness.run_cell import run_cell
-    from adpo_bench.store.layout import CellDir
+    from adpo_bench.store.layout import CellBusy, CellDir
 
     cell_dir = CellDir(args.path)
     if not cell_dir.cell_json.exists():
         raise CliError(f"{args.path} is not a prepared cell (no cell.json)")
-    summary = run_cell(cell_dir, threads=args.threads, progress_bar=sys.stderr.isatty())
-    print(f"done: final return {summary.get('final_return')}")
+    try:
+        summary = run_cell(cell_dir, threads=args.threads, progress_bar=sys.stderr.isatty())
+    except CellBusy as exc:
+        print(f"adpo-bench: {exc}", file=sys.stderr)
+        return BUSY_EXIT
+    divergence = summary.get("diverged")
+    if divergence:
+        print(f"diverged at iteration {divergence['iteration']} ({divergence['quantity']} is {divergence['value']})")
+    else:
+        print(f"done: final return {summary.get('final_return')}")
     return 0
 
 
 # --- status --------------------------------------------------------------------------------
+def _n_iterations(cell_dir: CellDir) -> int | None:
+    """The cell's planned iterations, None when its cell.json cannot say (status goes on regardless)."""
+    from adpo_bench.fileio import CorruptFile
+
+    try:
+        return int(cell_dir.read_cell()["cell"]["config"]["budget"]["n_iterations"])
+    except (CorruptFile, OSError, KeyError, TypeError, ValueError):
+        return None
+
+
 def cmd_status(args: argparse.Namespace) -> int:
+    from adpo_bench.harness.watch import live_iteration
     from adpo_bench.store.layout import STATUSES, ResultStore
 
     store = ResultStore(_results(args))
@@ -121,10 +243,16 @@ def cmd_status(args: argparse.Namespace) -> int:
         for record, cell_dir in cells:
             status = cell_dir.status()
             counts[status] += 1
-            if args.verbose or status in ("failed", "running", "partial"):
+            if args.verbose or status in ("failed", "running", "partial", "diverged"):
                 extra = ""
                 if status == "failed":
                     extra = f": {(cell_dir.failure() or {}).get('error', '')}"
+                if status == "diverged":
+                    divergence = cell_dir.divergence() or {}
+                    extra = f": at iteration {divergence.get('iteration')} ({divergence.get('quantity')})"
+                if status in ("running", "partial"):
+                    live = live_iteration(cell_dir.iterations(), _n_iterations(cell_dir))
+                    extra += f": {live.text()}" if live else ""
                 curve = cell_dir.curve() if status != "pending" else []
                 if curve:
                     extra += f" (evals {len(curve)}, last return {curve[-1]['eval_return_mean']:.2f})"
@@ -144,7 +272,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     if not suites:
         raise CliError(f"no results under {store.root}; run a suite first")
     for suite in suites:
-        folder = write_leaderboard(store, suite, args.output)
+        folder = write_leaderboard(store, suite, _leaderboards(args.output, store))
         print(f"{suite}: {folder / 'README.md'}")
     return 0
 
@@ -201,7 +329,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     import torch
 
     from adpo_bench import registry
-    from adpo_bench.datasets.minari_io import load_transitions
+    from adpo_bench.datasets.loading import load_demonstrations
     from adpo_bench.policy.pretrain import config_for, pretrain
 
     torch.set_num_threads(args.threads)
@@ -209,7 +337,13 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     dataset = args.dataset or task.dataset
     if dataset is None:
         raise CliError(f"task {args.task!r} names no data set; pass --dataset")
-    data = load_transitions(dataset, root=args.root, download=args.download)
+    data = load_demonstrations(dataset, root=args.root, download=args.download)
+    dims = (data.observations.shape[1], data.actions.shape[1])
+    if dims != (task.obs_dim, task.act_dim):
+        raise CliError(
+            f"data set {dataset!r} has (obs, action) dims {dims}, but task {args.task!r} needs "
+            f"{(task.obs_dim, task.act_dim)}"
+        )
     overrides = {"n_updates": args.updates, "seed": args.seed}
     config = config_for(task, **{k: v for k, v in overrides.items() if v is not None})
     output = Path(args.output or f"{args.task}-pretrained.safetensors")
@@ -237,7 +371,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from adpo_bench.harness.evaluate import evaluate_checkpoint
 
     torch.set_num_threads(args.threads)
-    result = evaluate_checkpoint(args.checkpoint, episodes=args.episodes, seed=args.seed)
+    if args.protocol == "dppo":
+        if args.episodes is not None:
+            raise CliError(
+                "--episodes is for the default protocol; --protocol dppo counts the episodes that finish "
+                "inside its window: set --envs and --window"
+            )
+        if args.envs < 1 or args.window < 1:
+            raise CliError(f"--envs and --window must be >= 1, got {args.envs} and {args.window}")
+        result = evaluate_checkpoint(
+            args.checkpoint, seed=args.seed, protocol="dppo", n_envs=args.envs, window=args.window
+        )
+        how = f" (dppo protocol: the episodes finished within {args.window} chunk steps of {args.envs} envs)"
+    else:
+        episodes = 20 if args.episodes is None else args.episodes
+        if episodes < 1:
+            raise CliError(f"--episodes must be >= 1, got {episodes}")
+        result = evaluate_checkpoint(args.checkpoint, episodes=episodes, seed=args.seed)
+        how = ""
+    if result["return_mean"] is None:
+        print(f"{result['checkpoint']} on {result['task']}: no episode finished{how}; widen --window")
+        return 1
     normalized = result["normalized_score"]
     extra = f", normalised {100 * normalized:.1f}" if normalized is not None else ""
     if result["success_rate"] is not None:
@@ -245,9 +399,86 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(
         f"{result['checkpoint']} on {result['task']}: return {result['return_mean']:.1f} ± "
         f"{result['return_std']:.1f} over {result['episodes']} episodes (mean length "
-        f"{result['episode_length_mean']:.0f}){extra}"
+        f"{result['episode_length_mean']:.0f}){extra}{how}"
     )
     return 0
+
+
+def cmd_checkpoint_import(args: argparse.Namespace) -> int:
+    import shlex
+
+    from adpo_bench import registry
+    from adpo_bench.checkpoints.importer import attribute_name, import_policy
+    from adpo_bench.names import check_name
+
+    name = check_name(args.name, "checkpoint name", "--name")
+    task = registry.tasks.get(args.task)
+    output = Path(args.output or f"{name}.safetensors")
+    if output.exists() and not args.force:
+        raise CliError(f"{output} exists; pass --force to replace it, or --output another file")
+    given = [args.weights, "--task", task.name, "--normalization", args.normalization, "--name", name]
+    given += ["--from", args.source, "--denoising-steps", str(args.denoising_steps)]
+    given += ["--activation", args.activation] if args.activation else []
+    given += ["--denoised-clip", str(args.denoised_clip)] if args.denoised_clip != 1.0 else []
+    command = shlex.join(["adpo-bench", "checkpoint", "import", *given])
+    done = import_policy(
+        args.weights,
+        args.normalization,
+        task,
+        output,
+        layout=args.source,
+        activation=args.activation,
+        denoising_steps=args.denoising_steps,
+        denoised_clip=args.denoised_clip,
+        provenance={"command": command, "dataset": args.dataset, "name": name, "task": task.name},
+    )
+    c = done.config
+    body = "residual" if c.residual else "plain"
+    encoder = f", observation encoder {list(c.cond_mlp_dims)}" if c.cond_mlp_dims else ""
+    print(f"{done.path}: sha256 {done.sha256}")
+    print(
+        f"  ε-network: {body} MLP {list(c.mlp_dims)}, time features {c.time_dim}, {c.activation}{encoder}; "
+        f"K = {c.denoising_steps}; obs {c.obs_dim}, action {c.act_dim} × {c.horizon}"
+        + (f"; {done.ignored_keys} non-network entries ignored" if done.ignored_keys else "")
+    )
+    if done.eps_max_delta is not None:
+        print(f"  ε check against the {done.layout} source's own forward pass: max |Δ| {done.eps_max_delta:.2g}")
+    else:
+        print("  ε check: the file reads back as the network written (no source forward pass for this layout)")
+    attribute = attribute_name(name)
+    print("register it: in your plugin's pyproject.toml")
+    print('  [project.entry-points."adpo_bench.checkpoints"]')
+    print(f'  {name} = "your_package:{attribute}"')
+    print(f"and in your_package/__init__.py, beside {done.path.name} (with Path and adpo_bench.specs.CheckpointSpec):")
+    print(
+        f"  {attribute} = CheckpointSpec(name={name!r}, task={task.name!r}, "
+        f"path=Path(__file__).parent / {done.path.name!r}, sha256={done.sha256!r}, "
+        f"dataset={args.dataset!r}, rebuild={command!r})"
+    )
+    return 0
+
+
+# --- check ---------------------------------------------------------------------------------
+def cmd_check(args: argparse.Namespace) -> int:
+    import torch
+
+    from adpo_bench import conformance, registry
+
+    torch.set_num_threads(1)
+    chosen = conformance.items(args.names, [args.kind] if args.kind else conformance.KINDS)
+    executors = [name for kind, name in chosen if kind == "executors"]
+    options: dict[str, Any] = {}
+    if args.executor_option:
+        if len(executors) != 1:
+            raise CliError("--executor-option needs one executor checked, e.g. `check slurm --executor-option …`")
+        options = executor_options(executors[0], registry.executors.get(executors[0]), args.executor_option)
+    counts: Counter[str] = Counter()
+    for kind, name in chosen:
+        result = conformance.check(kind, name, executor_options=options)
+        counts[result.status] += 1
+        print(result.line(), flush=True)
+    print(", ".join(f"{counts[s]} {s.lower()}" for s in (conformance.OK, conformance.FAILED, conformance.SKIPPED)))
+    return 1 if counts[conformance.FAILED] else 0
 
 
 # --- parser --------------------------------------------------------------------------------
@@ -255,8 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="adpo-bench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("list", help="list registered tasks, algorithms, optimizers, checkpoints, executors")
-    p.add_argument("kind", nargs="?", choices=["tasks", "algorithms", "optimizers", "checkpoints", "executors"])
+    p = sub.add_parser("list", help="list registered tasks, algorithms, optimizers, checkpoints, executors; suites")
+    p.add_argument(
+        "kind", nargs="?", choices=["tasks", "algorithms", "optimizers", "checkpoints", "executors", "suites"]
+    )
     p.set_defaults(func=cmd_list)
 
     p = sub.add_parser("run", help="run the cells of a suite")
@@ -275,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--executor-option", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--rerun-failed", action="store_true", help="run failed cells again")
     p.add_argument("--rerun-done", action="store_true", help="run finished cells again from scratch")
-    p.add_argument("--leaderboards", default="leaderboards", help="where to write the leaderboard")
+    p.add_argument("--leaderboards", help="where to write the leaderboard (default: <results>/leaderboards)")
     p.add_argument("--no-leaderboard", action="store_true", help="do not regenerate the leaderboard")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
@@ -289,8 +522,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("leaderboard", help="regenerate leaderboards from the result store")
     p.add_argument("--suite", nargs="+")
     p.add_argument("--results")
-    p.add_argument("--output", default="leaderboards")
+    p.add_argument(
+        "--output",
+        help="leaderboards folder (default: <results>/leaderboards; the committed ones: "
+        "--results leaderboards/results --output leaderboards)",
+    )
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser("check", help="contract tests of registered items, plugins included (one line each)")
+    p.add_argument(
+        "names", nargs="*", metavar="NAME", help="items to check (KIND:NAME where a name is ambiguous; default: all)"
+    )
+    p.add_argument("--kind", choices=["tasks", "algorithms", "optimizers", "checkpoints", "executors"])
+    p.add_argument("--executor-option", action="append", default=[], metavar="KEY=VALUE", help="for one executor")
+    p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("cell", help="one cell (used by executors)")
     cell_sub = p.add_subparsers(dest="cell_command", required=True)
@@ -313,10 +558,40 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="evaluate a registered checkpoint as it is")
     p.add_argument("checkpoint")
-    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument(
+        "--protocol",
+        choices=["episodes", "dppo"],
+        default="episodes",
+        help="episodes: one full episode per env (default); dppo: the DPPO reference's windowed evaluation",
+    )
+    p.add_argument("--episodes", type=int, help="episodes (= envs) of the default protocol (default 20)")
+    p.add_argument("--envs", type=int, default=40, help="--protocol dppo: parallel envs (default 40, the reference's)")
+    p.add_argument("--window", type=int, default=500, help="--protocol dppo: chunk steps in the window (default 500)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("checkpoint", help="pre-trained policy files")
+    checkpoint_sub = p.add_subparsers(dest="checkpoint_command", required=True)
+    q = checkpoint_sub.add_parser("import", help="convert a policy trained elsewhere into a registrable checkpoint")
+    q.add_argument("weights", help="ε-network weights: .safetensors or a torch.save file (state dict, or ema/model)")
+    q.add_argument("--task", required=True, help="the registered task the policy acts in")
+    q.add_argument("--normalization", required=True, metavar="NPZ", help="obs_min/obs_max/action_min/action_max")
+    q.add_argument("--name", required=True, help="the checkpoint's name")
+    q.add_argument(
+        "--from",
+        dest="source",
+        choices=["native", "dppo"],
+        default="native",
+        help="the weights' layout: native (this project's names) or dppo (the DPPO reference's)",
+    )
+    q.add_argument("--activation", help="the ε-network's activation (default: the task's pre-training one)")
+    q.add_argument("--denoising-steps", type=int, default=20, help="K the policy was trained with (default 20)")
+    q.add_argument("--denoised-clip", type=float, default=1.0, help="clip of the x0 estimate (default 1.0)")
+    q.add_argument("--dataset", default="unknown (imported)", help="what the weights were trained on, for the record")
+    q.add_argument("--output", help="the .safetensors file to write (default NAME.safetensors)")
+    q.add_argument("--force", action="store_true", help="replace an existing output file")
+    q.set_defaults(func=cmd_checkpoint_import)
 
     p = sub.add_parser("pretrain", help="pre-train a diffusion policy on a data set by behaviour cloning")
     p.add_argument("task")
@@ -332,30 +607,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def one_line_errors() -> tuple[type[BaseException], ...]:
+    """The errors reported as one line with exit status 2. Imported only once something was raised,
+    so that a command that needs no torch (``--help``, ``list suites``) never imports it."""
     from adpo_bench.checkpoints.io import CheckpointError
     from adpo_bench.datasets.minari_io import DatasetError
+    from adpo_bench.executors.base import ExecutorUnavailable
+    from adpo_bench.extras import MissingExtra
+    from adpo_bench.fileio import CorruptFile
     from adpo_bench.harness.suite import SuiteError
+    from adpo_bench.names import InvalidName, PathEscape
     from adpo_bench.registry import RegistryError
 
-    args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (
+    return (
         CliError,
         RegistryError,
         SuiteError,
         DatasetError,
         CheckpointError,
+        CorruptFile,
+        InvalidName,
+        PathEscape,
+        ExecutorUnavailable,
+        MissingExtra,
         PermissionError,
         FileNotFoundError,
-    ) as exc:
-        message = exc.args[0] if isinstance(exc, LookupError) and exc.args else str(exc)
-        print(f"adpo-bench: error: {message}", file=sys.stderr)
-        return 2
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        check_counts(args)
+        return int(args.func(args))
     except KeyboardInterrupt:
         print(
             "adpo-bench: interrupted; finished work is kept and running cells resume from their checkpoint",
             file=sys.stderr,
         )
         return 130
+    except Exception as exc:
+        if not isinstance(exc, one_line_errors()):
+            raise
+        message = exc.args[0] if isinstance(exc, LookupError) and exc.args else str(exc)
+        print(f"adpo-bench: error: {message}", file=sys.stderr)
+        return 2

@@ -10,9 +10,17 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
+
+# what atomic_write_bytes leaves behind when its process is killed mid-write
+TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?P<pid>[0-9]+)\.tmp")
+
+
+class CorruptFile(ValueError):
+    """A record file that cannot be read; the message names it and says what to do."""
 
 
 def file_sha256(path: str | Path) -> str:
@@ -35,12 +43,43 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     _fsync_dir(path.parent)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Delete ``.<name>.<pid>.tmp`` files in ``folder`` whose writing process is gone; returns them."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    removed = []
+    for path in sorted(folder.iterdir()):
+        match = TEMPORARY.fullmatch(path.name)
+        if match is None or not path.is_file() or _pid_alive(int(match["pid"])):
+            continue
+        path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
 
 
 def canonical_json(obj: Any) -> str:
@@ -53,6 +92,20 @@ def atomic_write_json(path: str | Path, obj: Any) -> None:
 
 def read_json(path: str | Path) -> Any:
     return json.loads(Path(path).read_text())
+
+
+def read_record(path: str | Path, remedy: str) -> dict[str, Any]:
+    """The JSON object in ``path``; :class:`CorruptFile` naming the file and ``remedy`` when it is not one."""
+    path = Path(path)
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise CorruptFile(f"{path} is corrupt (not JSON: {exc.msg} at line {exc.lineno}); {remedy}") from None
+    except UnicodeDecodeError:
+        raise CorruptFile(f"{path} is corrupt (not UTF-8 text); {remedy}") from None
+    if not isinstance(record, dict):
+        raise CorruptFile(f"{path} is corrupt (a JSON {type(record).__name__}, not an object); {remedy}")
+    return record
 
 
 def append_jsonl(path: str | Path, rows: Iterable[dict[str, Any]]) -> None:

@@ -3,7 +3,11 @@
 Each registry reads one entry-point group. The project declares its own built-ins in its
 pyproject under the same groups, so third-party plugins and built-ins take one path.
 Entry points are scanned on first use and loaded only when a name is looked up; a plugin that
-fails to import is recorded (by name and distribution) and never breaks the rest.
+fails to import is recorded (by name and distribution) and never breaks the rest. Every item is
+checked against the cheap part of its kind's contract (:mod:`adpo_bench.contracts`) when it is
+registered in-process and when its entry point is first loaded; one that fails is refused with a
+message saying what is wrong, and ``adpo-bench check`` runs the full contract
+(:mod:`adpo_bench.conformance`).
 
 Set ``ADPO_BENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to load only this project's own entry points.
 """
@@ -17,6 +21,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
+from adpo_bench import contracts
 from adpo_bench.specs import CheckpointSpec, TaskSpec
 
 T = TypeVar("T")
@@ -123,6 +128,11 @@ class Registry(Generic[T]):
             return " + ".join(self._conflicts[name])
         return self._entry(name).distribution
 
+    def origin(self, name: str) -> str:
+        """What ``name`` was loaded from: the entry point's ``module:attr``, or the in-process object's repr."""
+        self._scan()
+        return self._entry(name).value
+
     def get(self, name: str) -> T:
         self._scan()
         if name in self._conflicts:
@@ -132,9 +142,7 @@ class Registry(Generic[T]):
         if not entry.loaded:
             self._load(entry)
         if entry.error is not None:
-            raise RegistryError(
-                f"{self.kind} plugin {name!r} from distribution {entry.distribution!r} failed to load: {entry.error}"
-            )
+            raise RegistryError(f"{self.kind} plugin {name!r} from distribution {entry.distribution!r} {entry.error}")
         return entry.obj  # type: ignore[no-any-return]
 
     def problems(self) -> dict[str, str]:
@@ -166,11 +174,15 @@ class Registry(Generic[T]):
         assert entry.loader is not None
         try:
             obj = entry.loader()
-            if self._validate is not None:
-                self._validate(entry.name, obj)
         except Exception as exc:  # a broken plugin must not break the rest
-            entry.error = f"{type(exc).__name__}: {exc}"
+            entry.error = f"failed to load: {type(exc).__name__}: {exc}"
             return
+        if self._validate is not None:
+            try:
+                self._validate(entry.name, obj)
+            except Exception as exc:
+                entry.error = f"is refused: {exc}"
+                return
         entry.obj = obj
 
 
@@ -179,21 +191,11 @@ def _require_callable(name: str, obj: Any) -> None:
         raise TypeError(f"{name!r} must be callable, got {type(obj).__name__}")
 
 
-def _require_instance(expected: type) -> Callable[[str, Any], None]:
-    def check(name: str, obj: Any) -> None:
-        if not isinstance(obj, expected):
-            raise TypeError(f"{name!r} must be a {expected.__name__}, got {type(obj).__name__}")
-
-    return check
-
-
-tasks: Registry[TaskSpec] = Registry("task", "adpo_bench.tasks", _require_instance(TaskSpec))
-checkpoints: Registry[CheckpointSpec] = Registry(
-    "checkpoint", "adpo_bench.checkpoints", _require_instance(CheckpointSpec)
-)
-algorithms: Registry[Any] = Registry("algorithm", "adpo_bench.algorithms", _require_callable)
-optimizers: Registry[Any] = Registry("optimizer", "adpo_bench.optimizers", _require_callable)
-executors: Registry[Any] = Registry("executor", "adpo_bench.executors", _require_callable)
+tasks: Registry[TaskSpec] = Registry("task", "adpo_bench.tasks", contracts.check_task)
+checkpoints: Registry[CheckpointSpec] = Registry("checkpoint", "adpo_bench.checkpoints", contracts.check_checkpoint)
+algorithms: Registry[Any] = Registry("algorithm", "adpo_bench.algorithms", contracts.check_algorithm)
+optimizers: Registry[Any] = Registry("optimizer", "adpo_bench.optimizers", contracts.check_optimizer)
+executors: Registry[Any] = Registry("executor", "adpo_bench.executors", contracts.check_executor)
 
 ALL: dict[str, Registry[Any]] = {
     "tasks": tasks,

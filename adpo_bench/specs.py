@@ -39,6 +39,11 @@ class TaskSpec:
     score_metric: str = "normalized_score"
     pretrain: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    unavailable: Callable[[], str | None] | None = None
+
+    def missing(self) -> str | None:
+        """Why this task cannot run here (an optional dependency is missing), or None when it can."""
+        return None if self.unavailable is None else self.unavailable()
 
     def normalized_score(self, episode_return: float) -> float | None:
         """(return − min) / (max − min), the D4RL convention (0 = reference min, 1 = reference max)."""

@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -119,3 +124,16 @@ def make_distribution(root: Path, name: str, entry_points: dict[str, dict[str, s
     (dist_info / "entry_points.txt").write_text("\n".join(lines) + "\n")
     if module_source:
         (root / f"{name.replace('-', '_')}_plugin.py").write_text(module_source)
+
+
+def kill_mid_run(cell_dir: CellDir, after_iterations: int = 3, timeout: float = 300.0) -> None:
+    """Run the cell as ``adpo-bench cell run`` would and SIGKILL it once ``after_iterations`` iteration
+    rows are on disk."""
+    command = [sys.executable, "-m", "adpo_bench", "cell", "run", str(cell_dir.path), "--threads", "1"]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+    deadline = time.time() + timeout
+    while time.time() < deadline and len(cell_dir.iterations()) < after_iterations and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the cell finished (or failed) before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()

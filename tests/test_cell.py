@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +11,7 @@ from adpo_bench.algorithms.dppo import DPPO
 from adpo_bench.harness.run_cell import run_cell
 from adpo_bench.store.layout import DONE, FAILED, PARTIAL
 
-from .helpers import failing_update, tiny_cell, without_timing
+from .helpers import failing_update, kill_mid_run, tiny_cell, without_timing
 
 CURVE_KEYS = {
     "iteration",
@@ -67,14 +62,7 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path: Path):
     run_cell(reference)
 
     _, cell_dir = tiny_cell(tmp_path / "killed", n_iterations=8)
-    command = [sys.executable, "-m", "adpo_bench", "cell", "run", str(cell_dir.path), "--threads", "1"]
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
-    deadline = time.time() + 120
-    while time.time() < deadline and len(cell_dir.iterations()) < 3:
-        time.sleep(0.05)
-    assert proc.poll() is None, "the cell finished before it could be killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    kill_mid_run(cell_dir, timeout=120)
     assert cell_dir.status() == PARTIAL
     recorded = cell_dir.curve()
     assert 0 < len(recorded) < 5

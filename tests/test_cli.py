@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from adpo_bench import registry
-from adpo_bench.cli import build_parser, main
+from adpo_bench.cli import main
 from adpo_bench.specs import CheckpointSpec
 
 from .helpers import write_suite
@@ -27,8 +27,33 @@ def test_list(capsys):
     assert "adapg" in out and "adamw" in out and "adpo-bench" in out
 
 
-def test_run_all_runs_the_demo_suite_by_default():
-    assert build_parser().parse_args(["run", "--all"]).suite == "demo"
+def test_run_all_runs_every_cell_of_the_demo_suite_by_default(tmp_path: Path):
+    from adpo_bench.executors.base import Job, OnDone, Outcome
+    from adpo_bench.harness.plan import plan
+    from adpo_bench.harness.suite import load_suite
+    from adpo_bench.store.layout import ResultStore
+
+    submitted: list[Job] = []
+
+    class Recording:  # an executor that takes the jobs and runs none of them
+        def __init__(self, workers: int = 1, threads: int | None = None) -> None:
+            del workers, threads
+
+        def run(self, jobs: list[Job], on_done: OnDone) -> None:
+            submitted.extend(jobs)
+            for job in jobs:
+                on_done(job, Outcome(True))
+
+    registry.executors.register("recording", Recording)
+    try:
+        args = ["run", "--all", "--results", str(tmp_path), "--executor", "recording", "--no-leaderboard", "--quiet"]
+        assert main(args) == 0
+    finally:
+        registry.executors.unregister("recording")
+    demo = plan(load_suite("demo"))
+    assert sorted(job.label for job in submitted) == sorted(cell.label for cell in demo)
+    assert ResultStore(tmp_path).read_plan("demo")["suite"] == "demo"
+    assert all(job.path.is_relative_to(tmp_path) for job in submitted)
 
 
 def test_bad_suite_file(tmp_path: Path, capsys):

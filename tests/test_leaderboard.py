@@ -114,9 +114,16 @@ def test_the_fixed_store_gives_the_expected_verdicts(fixed_store: ResultStore, t
     assert "| hopper | above / Y | above / Y |" in text
 
 
-def test_files_a_regeneration_no_longer_writes_are_removed(fixed_store: ResultStore, tmp_path: Path):
-    folder = write_leaderboard(fixed_store, "fixed", tmp_path)
-    (folder / "sensitivity.csv").write_text("stale\n")
-    (folder / "curves" / "old-task.png").write_bytes(b"stale")
-    write_leaderboard(fixed_store, "fixed", tmp_path)
-    assert not (folder / "sensitivity.csv").exists() and not (folder / "curves" / "old-task.png").exists()
+def test_files_a_regeneration_no_longer_writes_are_removed_and_no_others(fixed_store: ResultStore, tmp_path: Path):
+    folder = write_leaderboard(fixed_store, "sweep", tmp_path)
+    assert (folder / "sensitivity.csv").exists() and (folder / "curves" / "sensitivity-reach.png").exists()
+    (folder / "notes.md").write_text("mine\n")
+    (folder / "curves" / "old-task.png").write_bytes(b"mine")
+    plan = fixed_store.read_plan("sweep")
+    atomic_write_json(fixed_store.plan_json("sweep"), {**plan, "sweep": None})  # the same cells, no longer a sweep
+    write_leaderboard(fixed_store, "sweep", tmp_path)
+    assert not (folder / "sensitivity.csv").exists() and not (folder / "curves" / "sensitivity-reach.png").exists()
+    assert (folder / "curves" / "reach.png").exists()
+    assert (folder / "notes.md").read_text() == "mine\n" and (
+        folder / "curves" / "old-task.png"
+    ).read_bytes() == b"mine"

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -112,6 +114,25 @@ def test_policy_file_round_trip_and_refusals(tmp_path: Path):
     path.write_bytes(path.read_bytes()[:100])
     with pytest.raises(CheckpointError, match="unreadable"):
         read_policy_file(path)
+
+
+def test_the_same_policy_gives_the_same_file_in_every_process(tmp_path: Path):
+    """safetensors orders its header by a per-process hash map; the project's files sort it."""
+    code = (
+        "import sys, torch; torch.manual_seed(0);"
+        "from adpo_bench.checkpoints.io import save_policy; from adpo_bench.policy.diffusion import "
+        "DiffusionConfig, DiffusionPolicy; from adpo_bench.tasks.base import Normalization;"
+        "p = DiffusionPolicy(DiffusionConfig(obs_dim=3, act_dim=2, horizon=4, mlp_dims=(8, 8, 8), time_dim=4));"
+        "print(save_policy(sys.argv[1], p, Normalization.identity(3, 2), {'a': 1, 'b': [2], 'c': 'x'}))"
+    )
+    shas = [
+        subprocess.run(
+            [sys.executable, "-c", code, str(tmp_path / f"{i}.safetensors")], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        for i in range(3)
+    ]
+    assert len(set(shas)) == 1 and len(shas[0]) == 64
+    read_policy_file(tmp_path / "0.safetensors")
 
 
 def test_action_chunks_stay_inside_episodes(tmp_path: Path):

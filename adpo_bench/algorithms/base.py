@@ -53,7 +53,9 @@ class AlgorithmContext:
 
 @dataclass
 class Transition:
-    """One vector step: ``next_obs`` is the true successor (the final observation where an episode ended)."""
+    """One vector step: ``next_obs`` is the true successor (the final observation where an episode ended);
+    ``continuation_obs``, where the rollout records it, is what each env continues from (the next
+    episode's first observation where an episode ended, else ``next_obs``)."""
 
     obs: Tensor
     actions: Tensor
@@ -62,6 +64,7 @@ class Transition:
     truncated: Tensor
     next_obs: Tensor
     extras: dict[str, Tensor] = field(default_factory=dict)
+    continuation_obs: Tensor | None = None
 
 
 class Algorithm:

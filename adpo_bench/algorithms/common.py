@@ -74,6 +74,24 @@ def gae(
     return advantages
 
 
+def reference_next_values(
+    values: Tensor, next_values: Tensor, truncated: Tensor, last_continuation: Tensor | None = None
+) -> Tensor:
+    """Successor values as the reference's GAE reads them over a (T, n_envs) rollout.
+
+    The reference takes V of the observation each env continues from after a step, so a truncated
+    step bootstraps from the first state of the next episode (the env resets inside the step)
+    rather than from its own final state. For every row but the last that is V of the next row's
+    observation; the last row uses ``last_continuation`` (V of what the envs continue from after
+    the rollout) where given, else keeps ``next_values``.
+    """
+    out = next_values.clone()
+    out[:-1] = torch.where(truncated[:-1], values[1:], next_values[:-1])
+    if last_continuation is not None:
+        out[-1] = torch.where(truncated[-1], last_continuation, next_values[-1])
+    return out
+
+
 @torch.no_grad()
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """target ← (1 − τ)·target + τ·source."""

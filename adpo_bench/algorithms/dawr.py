@@ -9,6 +9,11 @@ TD(λ) follows the reference's ``td_values``: target = V + α·Σₖ(γλ)ᵏδ�
 (0.95), but with the task's γ (the reference hard-codes 0.99), bootstrapping from V of the true
 successor and cutting the trace wherever the next buffered row does not continue the episode
 (a truncation, or the harness's reset between iterations).
+
+V regresses each state on its own target. Switches reproduce the reference's critic:
+``reference_critic_loss`` its loss, which broadcasts a (B, 1) output against (B,) targets into the
+mean over all B×B (state, target) pairs; ``reference_critic_sampling`` its minibatch indices;
+``reference_td_bootstrap`` its TD(λ) successors (``gamma = 0.99`` its discount).
 """
 
 from __future__ import annotations
@@ -45,6 +50,12 @@ class DAWRConfig:
     critic_dims: tuple[int, ...] = (256, 256, 256)
     # True reproduces the reference's critic minibatches, drawn from the oldest 1/n_envs of the buffer.
     reference_critic_sampling: bool = False
+    # True reproduces the reference's critic loss, mean((V(s) - td)**2) of a (B, 1) output against (B,)
+    # targets, which broadcasts to every (state, target) pair of the minibatch.
+    reference_critic_loss: bool = False
+    # True reproduces the reference's TD(λ) successors: the next buffered row (so a truncation bootstraps
+    # from the next episode's first state), the trace cut only by terminations, no bootstrap at the buffer end.
+    reference_td_bootstrap: bool = False
     value_batch_size: int = 10_000
 
 
@@ -62,8 +73,27 @@ def td_lambda_targets(
     return values + alpha * gae(rewards, values, next_values, terminated, cut, gamma, lam)
 
 
+def reference_td_successors(values: Tensor, terminated: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """(next values, terminated, cut) as the reference's ``td_values`` reads a (T, n_envs) buffer:
+    every row's successor is the next buffered row, whatever episode it belongs to, only a
+    termination stops the trace, and the last row is taken as terminal (no bootstrap)."""
+    next_values = torch.cat([values[1:], torch.zeros_like(values[:1])])
+    ends = terminated.clone()
+    ends[-1] = True
+    return next_values, ends, torch.zeros_like(terminated)
+
+
 def value_loss(values: Tensor, targets: Tensor) -> Tensor:
     return ((values - targets) ** 2).mean()
+
+
+def all_pairs_value_loss(values: Tensor, targets: Tensor) -> Tensor:
+    """The reference's broadcast loss: the mean of (V_i − td_j)² over all B×B pairs (i, j).
+
+    It equals mean((V − mean(td))²) + var(td), so it regresses every state's value towards the
+    minibatch's mean target.
+    """
+    return ((values[:, None] - targets[None, :]) ** 2).mean()
 
 
 def normalize(x: Tensor, eps: float = 1e-6) -> Tensor:
@@ -125,9 +155,13 @@ class DAWR(ReplayAlgorithm):
         T, n = data["reward"].shape
         bs = cfg.value_batch_size
         values = batched(self.critic, data["obs"].reshape(T * n, -1), batch_size=bs).view(T, n)
-        next_values = batched(self.critic, data["next_obs"].reshape(T * n, -1), batch_size=bs).view(T, n)
+        terminated = data["terminated"]
+        if cfg.reference_td_bootstrap:
+            next_values, terminated, cut = reference_td_successors(values, terminated)
+        else:
+            next_values = batched(self.critic, data["next_obs"].reshape(T * n, -1), batch_size=bs).view(T, n)
         targets = td_lambda_targets(
-            data["reward"], values, next_values, data["terminated"], cut, self.gamma, cfg.td_lambda, cfg.td_alpha
+            data["reward"], values, next_values, terminated, cut, self.gamma, cfg.td_lambda, cfg.td_alpha
         )
         return values, targets
 
@@ -157,9 +191,10 @@ class DAWR(ReplayAlgorithm):
         _, targets = self._td_targets(data, cut)
         flat_targets = targets.reshape(total)
         critic_losses: list[Tensor] = []
+        critic_loss = all_pairs_value_loss if cfg.reference_critic_loss else value_loss
         for _ in range(self.n_critic_steps):
             idx = self._critic_indices(T, total)
-            loss = value_loss(self.critic(obs[idx]), flat_targets[idx])
+            loss = critic_loss(self.critic(obs[idx]), flat_targets[idx])
             critic_losses.append(gradient_step(self.critic_optimizer, loss))
 
         values, targets = self._td_targets(data, cut)

@@ -7,6 +7,12 @@ denoising step away from the final one and its clip range interpolated exponenti
 ``clip_ploss_coef_base`` (noisiest step) to ``clip_ploss_coef`` (final step). A V critic gives
 GAE advantages of running-std-scaled rewards. One backward of pg_loss + vf_coef·v_loss per
 minibatch; the actor steps only after ``n_critic_warmup_itr`` iterations.
+
+GAE bootstraps a truncated step from V of its own final state and stops its trace at every
+episode end. ``reference_truncation_bootstrap`` reproduces the reference instead: a truncated step
+bootstraps from V of the next episode's first state and the trace runs on across it (only a
+termination stops it), at the rollout's last step too where the rollout records what the envs
+continue from (the harness's does).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import torch
 from torch import Tensor
 
 from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, Transition
-from adpo_bench.algorithms.common import RunningRewardScaler, batched, gae
+from adpo_bench.algorithms.common import RunningRewardScaler, batched, gae, reference_next_values
 from adpo_bench.policy.networks import ValueCritic
 
 
@@ -49,6 +55,8 @@ class DPPOConfig:
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
     logprob_batch_size: int = 10_000
+    # True reproduces the reference's GAE at truncations (see the module docstring).
+    reference_truncation_bootstrap: bool = False
 
 
 class DPPO(Algorithm):
@@ -130,7 +138,13 @@ class DPPO(Algorithm):
         if cfg.reward_scale_running:
             rewards = self.reward_scaler(rewards, terminated | truncated)
         rewards = rewards * cfg.reward_scale_const
-        advantages = gae(rewards, values, next_values, terminated, truncated, self.gamma, cfg.gae_lambda)
+        trace_cut = truncated
+        if cfg.reference_truncation_bootstrap:
+            last = steps[-1].continuation_obs
+            last_continuation = None if last is None else batched(self.critic, last, batch_size=bs)
+            next_values = reference_next_values(values, next_values, truncated, last_continuation)
+            trace_cut = torch.zeros_like(truncated)
+        advantages = gae(rewards, values, next_values, terminated, trace_cut, self.gamma, cfg.gae_lambda)
         returns = (advantages + values).reshape(-1)
         advantages = advantages.reshape(-1)
         values = values.reshape(-1)

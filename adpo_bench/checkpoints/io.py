@@ -8,16 +8,15 @@ A file holds the ε-network's weights under ``network.*``, the normalisation bou
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 
-from adpo_bench.fileio import file_sha256
+from adpo_bench.fileio import atomic_write_bytes, file_sha256
 from adpo_bench.policy.diffusion import DiffusionConfig, DiffusionPolicy
 from adpo_bench.specs import CheckpointSpec, TaskSpec
 from adpo_bench.tasks.base import Normalization
@@ -42,11 +41,18 @@ def save_policy(
         "config": json.dumps(policy.config.to_dict(), sort_keys=True),
         "provenance": json.dumps(provenance, sort_keys=True),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata=header)
-    os.replace(tmp, path)
+    atomic_write_bytes(path, canonical_safetensors(save(tensors, metadata=header)))
     return file_sha256(path)
+
+
+def canonical_safetensors(raw: bytes) -> bytes:
+    """The same file with its JSON header's keys sorted: safetensors writes them in hash-map order,
+    which changes from process to process, so equal policies would get different sha256s."""
+    size = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + size])
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)  # the data section stays 8-byte aligned
+    return len(text).to_bytes(8, "little") + text + raw[8 + size :]
 
 
 def read_policy_file(path: str | Path) -> tuple[DiffusionPolicy, Normalization, dict[str, Any]]:

@@ -35,6 +35,15 @@ def _mujoco_medium(task: str) -> Callable[..., dict[str, Any]]:
     return make
 
 
+def _manipulation(task: str) -> Callable[..., dict[str, Any]]:
+    def make(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        from adpo_bench.datasets.manipulation_demos import make_demonstrations
+
+        return make_demonstrations(task, *args, **kwargs)
+
+    return make
+
+
 MAKERS: dict[str, DatasetMaker] = {
     "reach-medium": DatasetMaker(
         "reach-medium",
@@ -64,6 +73,16 @@ MAKERS: dict[str, DatasetMaker] = {
         _mujoco_medium("halfcheetah"),
         "1M transitions of an SB3 SAC policy stopped at return 4000 on HalfCheetah-v5 (needs [behaviour]; ~50 min)",
     ),
+    **{
+        f"{task}-mh": DatasetMaker(
+            f"{task}-mh",
+            f"robomimic/{task}/mh",
+            task,
+            _manipulation(task),
+            f"200 demonstrations of the scripted {task} expert in robomimic's layout (needs [manipulation]; {minutes})",
+        )
+        for task, minutes in (("lift", "~5 min"), ("can", "~8 min"), ("square", "~10 min"))
+    },
 }
 
 __all__ = ["MAKERS", "DatasetError", "DatasetMaker", "Episode", "Transitions", "load_transitions", "write_dataset"]

@@ -30,19 +30,20 @@ import gymnasium as gym
 import numpy as np
 
 from adpo_bench.datasets.minari_io import data_root, file_sha256
+from adpo_bench.extras import MissingExtra, install_hint
 from adpo_bench.tasks.mujoco import ENV_IDS
 
 log = logging.getLogger(__name__)
 
 MEDIUM_TARGETS: dict[str, float] = {"hopper": 1200.0, "walker2d": 1700.0, "halfcheetah": 4000.0}
 # SAC on one torch thread does about 55-65 env steps/s on the 2-core reference box, so the cap
-# keeps one task's training within about 45 minutes.
-DEFAULT_MAX_STEPS = 150_000
+# allows about two hours per task; training stops at the first evaluation that reaches the target.
+DEFAULT_MAX_STEPS = 400_000
 EVAL_EVERY = 5_000
 EVAL_EPISODES = 5
 SAVE_EVERY = 25_000
 ALGORITHM = "SAC"
-INSTALL_HINT = "pip install 'adpo-bench[behaviour]'"
+INSTALL_HINT = install_hint("behaviour")
 
 CHECKPOINT = "checkpoint.zip"
 REPLAY_BUFFER = "replay_buffer.pkl"
@@ -55,7 +56,7 @@ BEST_INFO = "best.json"
 Evaluation = tuple[int, float, float]  # (steps trained, mean return, std of the return)
 
 
-class BehaviourDependencyError(ImportError):
+class BehaviourDependencyError(MissingExtra):
     """Stable-Baselines3 is needed to train a behaviour policy and is not installed."""
 
 

@@ -157,6 +157,8 @@ def read_manifest(dataset_id: str, root: str | Path | None = None) -> dict[str, 
 
 def data_file(dataset_id: str, root: str | Path | None = None) -> Path:
     """The HDF5 file that holds a data set's episodes."""
+    if dataset_id.startswith("robomimic/"):  # the project's robomimic-layout data sets (robomimic_io.py)
+        return dataset_dir(dataset_id, root) / "low_dim.hdf5"
     return dataset_dir(dataset_id, root) / "data" / "main_data.hdf5"
 
 

@@ -6,7 +6,7 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
-from adpo_bench.executors.base import Job, OnDone, Outcome, run_in_process
+from adpo_bench.executors.base import BUSY_EXIT, Job, OnDone, Outcome, run_in_process
 
 # One torch thread per cell: at these batch sizes a second thread gains little, and when it has
 # to share a core with an env worker or another cell it slows the cell down many times over.
@@ -38,4 +38,6 @@ class LocalExecutor:
             result = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, check=False)
         if result.returncode == 0:
             return Outcome(True)
+        if result.returncode == BUSY_EXIT:
+            return Outcome(False, f"cell {job.path} is being run by another process", busy=True)
         return Outcome(False, f"exit status {result.returncode}; see {job.path / 'run.log'}")

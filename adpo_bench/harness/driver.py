@@ -12,16 +12,21 @@ from adpo_bench.checkpoints.io import load_checkpoint
 from adpo_bench.executors.base import Executor, Job, Outcome
 from adpo_bench.harness.plan import Cell, plan
 from adpo_bench.harness.run_cell import prepare_cell
-from adpo_bench.harness.suite import Suite
-from adpo_bench.store.layout import DONE, FAILED, RUNNING, ResultStore
+from adpo_bench.harness.suite import Suite, SuiteError
+from adpo_bench.harness.watch import IterationWatch, Snapshot, WatchedCell
+from adpo_bench.store.layout import DIVERGED, FAILED, FINISHED, RUNNING, CellDir, ResultStore
+
+RUNNING_ELSEWHERE = "running elsewhere"
+WATCH_INTERVAL = 2.0  # seconds between two looks at the running cells' iteration rows
 
 
 @dataclass
 class RunReport:
     planned: int = 0
     selected: int = 0
-    skipped: Counter[str] = field(default_factory=Counter)
+    skipped: Counter[str] = field(default_factory=Counter)  # by status; "running elsewhere" is not a failure
     succeeded: int = 0
+    diverged: int = 0  # of the succeeded: finished as a recorded divergence
     failed: list[tuple[str, str]] = field(default_factory=list)
 
 
@@ -53,9 +58,14 @@ def plan_record(suite: Suite, cells: list[Cell]) -> dict[str, Any]:
 
 
 def verify_checkpoints(cells: list[Cell]) -> None:
-    """Refuse to start when a checkpoint the cells need is missing or not the planned file."""
+    """Refuse to start when a task cannot run here (a missing extra), or a checkpoint the cells need
+    is missing or not the planned file."""
     from adpo_bench import registry
 
+    for task_name in sorted({c.task for c in cells}):
+        reason = registry.tasks.get(task_name).missing()
+        if reason is not None:
+            raise SuiteError(f"task {task_name!r} cannot run here: {reason}")
     for name in sorted({c.config["checkpoint"]["name"] for c in cells}):
         spec = registry.checkpoints.get(name)
         task = registry.tasks.get(spec.task)
@@ -77,31 +87,64 @@ def run_suite(
     verify_checkpoints(selected)
     store.check_writable()
     store.write_plan(suite.name, plan_record(suite, all_cells))
-    jobs = []
+    due: list[tuple[Cell, CellDir, str]] = []
     for cell in selected:
         cell_dir = store.cell_dir(suite.name, cell.relpath)
         status = cell_dir.status()
-        if status == RUNNING or (status == DONE and not rerun_done) or (status == FAILED and not rerun_failed):
+        if status == RUNNING:
+            report.skipped[RUNNING_ELSEWHERE] += 1
+        elif (status in FINISHED and not rerun_done) or (status == FAILED and not rerun_failed):
             report.skipped[status] += 1
-            continue
-        if status == DONE:
-            cell_dir.summary_json.unlink()
-            cell_dir.reset_logs()
+        else:
+            due.append((cell, cell_dir, status))
+    for cell, cell_dir, _ in due:  # every cell.json read (or written) before any outcome is cleared
         prepare_cell(cell_dir, cell)
-        jobs.append(Job(cell.label, cell_dir.path))
+    for _, cell_dir, status in due:
+        if status in FINISHED:
+            cell_dir.clear_outcome()
+    jobs = [Job(cell.label, cell_dir.path) for cell, cell_dir, _ in due]
+    watch = IterationWatch(
+        [WatchedCell(str(d.path), d.iterations_jsonl, c.config["budget"]["n_iterations"]) for c, d, _ in due],
+        on_change=lambda snapshot: None,
+        interval=WATCH_INTERVAL,
+    )
+    watch.poll()  # what partial cells ran before: the bar starts there and its rate counts only what follows
+    bar = tqdm(
+        total=watch.snapshot().total,
+        initial=watch.started_with,
+        desc=f"{suite.name} iterations",
+        unit="it",
+        smoothing=0,  # the ETA from the average rate since the start, not from the last few polls
+        disable=not progress,
+        dynamic_ncols=True,
+    )
 
-    bar = tqdm(total=len(jobs), desc=f"{suite.name} cells", unit="cell", disable=not progress)
+    def show(snapshot: Snapshot) -> None:
+        bar.total, bar.n = snapshot.total, snapshot.done
+        bar.set_postfix_str(
+            f"cells {snapshot.cells_settled}/{snapshot.cells} done, {snapshot.cells_running} running", refresh=False
+        )
+        bar.refresh()
 
     def on_done(job: Job, outcome: Outcome) -> None:
+        watch.settle(str(job.path), completed=outcome.ok)
         if outcome.ok:
             report.succeeded += 1
+            report.diverged += CellDir(job.path).status() == DIVERGED
+        elif outcome.busy:
+            report.skipped[RUNNING_ELSEWHERE] += 1
+            bar.write(f"{RUNNING_ELSEWHERE}: {job.label}")
         else:
             report.failed.append((job.label, outcome.error or "unknown error"))
             bar.write(f"failed: {job.label}: {outcome.error}")
-        bar.update(1)
 
     try:
-        executor.run(jobs, on_done)
+        if progress:
+            watch.on_change = show
+            with watch:
+                executor.run(jobs, on_done)
+        else:
+            executor.run(jobs, on_done)
     finally:
         bar.close()
     return report

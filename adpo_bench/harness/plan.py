@@ -2,6 +2,8 @@
 
 A cell's id is the sha256 of the canonical JSON of everything that determines its result, so a
 changed hyperparameter, budget or checkpoint makes a new cell instead of reusing an old result.
+Planning checks every value of the suite against what will receive it (harness/checks.py) first,
+so that a bad suite is refused before any cell exists.
 """
 
 from __future__ import annotations
@@ -14,10 +16,14 @@ from typing import Any
 from adpo_bench import registry
 from adpo_bench.algorithms.base import build_config, config_to_dict
 from adpo_bench.fileio import canonical_json
-from adpo_bench.harness.suite import Suite, SuiteError
+from adpo_bench.harness.checks import check_algorithm_table, check_optimizer_builds, check_optimizer_table
+from adpo_bench.harness.suite import ARM_KEYS, Suite, SuiteError, check_references
+from adpo_bench.names import InvalidName, check_name
 
 SCHEMA = 1
 TASK_TABLE_KEYS = {"checkpoint"}
+# the command-line flag that selects cells by each Cell attribute
+SELECT_FLAGS = {"algorithm": "--algorithm", "arm": "--optimizer", "task": "--task", "seed": "--seeds"}
 
 
 @dataclass(frozen=True)
@@ -67,7 +73,9 @@ class Cell:
         )
 
 
-def _optimizer_for_roles(suite: Suite, settings: dict[str, Any], arm_name: str, roles: Iterable[str]) -> dict[str, Any]:
+def _optimizer_for_roles(
+    suite: Suite, settings: dict[str, Any], arm_name: str, roles: Iterable[str], built: set[str]
+) -> dict[str, Any]:
     arm = suite.arm(arm_name, settings["optimizers"])
     baseline = suite.arm(suite.baseline, settings["optimizers"])
     roles = tuple(roles)
@@ -75,43 +83,112 @@ def _optimizer_for_roles(suite: Suite, settings: dict[str, Any], arm_name: str, 
         unknown = [r for r in arm.roles if r not in roles]
         if unknown:
             raise SuiteError(
-                f"suite {suite.name!r}: arm {arm_name!r} names role(s) {unknown} the algorithm lacks {roles}"
+                f"{suite.where} [optimizers.{arm_name}]: 'roles' names {unknown}, which the algorithm lacks "
+                f"(it has {list(roles)})"
             )
     out = {}
     for role in roles:
         chosen = arm if arm.roles is None or role in arm.roles else baseline
-        registry.optimizers.get(chosen.optimizer)
-        out[role] = {"optimizer": chosen.optimizer, "hyperparameters": dict(sorted(chosen.hyperparameters.items()))}
+        hyperparameters = dict(sorted(chosen.hyperparameters.items()))
+        entry = {"optimizer": chosen.optimizer, "hyperparameters": hyperparameters}
+        key = canonical_json(entry)
+        if key not in built:  # each distinct resolved optimizer is built once, over a probe parameter
+            where = f"{suite.where} [optimizers.{chosen.name}] with its overrides"
+            check_optimizer_builds(chosen.optimizer, registry.optimizers.get(chosen.optimizer), hyperparameters, where)
+            built.add(key)
+        out[role] = entry
     return out
 
 
-def _cell(suite: Suite, algorithm: str, arm: str, task: str, seed: int) -> Cell:
+def _check_checkpoint(suite: Suite, task: str, table: dict[str, Any], where: str) -> None:
+    unknown = sorted(set(table) - TASK_TABLE_KEYS)
+    if unknown:
+        raise SuiteError(f"{where}: unknown key(s) {unknown}; allowed: {', '.join(sorted(TASK_TABLE_KEYS))}")
+    if "checkpoint" in table:
+        try:
+            check_name(table["checkpoint"], "checkpoint name", where)
+        except InvalidName as exc:
+            raise SuiteError(str(exc)) from None
+        spec = registry.checkpoints.get(table["checkpoint"])
+        if spec.task != task:
+            raise SuiteError(f"{where}: checkpoint {spec.name!r} was trained for task {spec.task!r}, not {task!r}")
+
+
+def _arm_where(suite: Suite, arm: str) -> str:
+    if suite.sweep is not None and arm in suite.sweep["arms"]:
+        return f"{suite.where} [sweep] (the arm {arm!r} it makes of [optimizers.{suite.sweep['arm']}])"
+    return f"{suite.where} [optimizers.{arm}]"
+
+
+def check_suite(suite: Suite) -> None:
+    """Every table and override of ``suite`` against its algorithm's Config, its optimizer's
+    signature and the registered tasks and checkpoints; :class:`SuiteError` naming file, table and key."""
+    for algorithm in suite.algorithms:
+        registry.algorithms.get(algorithm)
+    for task in suite.tasks:
+        registry.tasks.get(task)
+    check_references(suite)
+    for algorithm in suite.algorithms:
+        config_cls = registry.algorithms.get(algorithm).Config
+        check_algorithm_table(
+            algorithm, config_cls, suite.algorithm_tables.get(algorithm, {}), f"{suite.where} [algorithms.{algorithm}]"
+        )
+        for i, ov in enumerate(suite.overrides):
+            table = ov.get("algorithms", {}).get(algorithm)
+            if table is not None:
+                check_algorithm_table(
+                    algorithm, config_cls, table, f"{suite.where} overrides[{i}] algorithms.{algorithm}"
+                )
+    for task in suite.tasks:
+        _check_checkpoint(suite, task, suite.task_tables.get(task, {}), f"{suite.where} [tasks.{task}]")
+        for i, ov in enumerate(suite.overrides):
+            table = ov.get("tasks", {}).get(task)
+            if table is not None:
+                _check_checkpoint(suite, task, table, f"{suite.where} overrides[{i}] tasks.{task}")
+    for arm_name in suite.arms:
+        arm = suite.arm(arm_name, suite.optimizer_tables)
+        check_optimizer_table(
+            arm.optimizer, registry.optimizers.get(arm.optimizer), arm.hyperparameters, _arm_where(suite, arm_name)
+        )
+        for i, ov in enumerate(suite.overrides):
+            table = ov.get("optimizers", {}).get(arm_name)
+            if table is None:
+                continue
+            optimizer = table.get("optimizer", arm.optimizer)
+            if not isinstance(optimizer, str):
+                raise SuiteError(f"{suite.where} overrides[{i}] optimizers.{arm_name}: 'optimizer' must be a name")
+            hyperparameters = {k: v for k, v in table.items() if k not in ARM_KEYS}
+            where = f"{suite.where} overrides[{i}] optimizers.{arm_name}"
+            check_optimizer_table(optimizer, registry.optimizers.get(optimizer), hyperparameters, where)
+
+
+def _cell(suite: Suite, algorithm: str, arm: str, task: str, seed: int, built: set[str]) -> Cell:
     settings = suite.resolved(algorithm, task, arm)
     algo_cls = registry.algorithms.get(algorithm)
     task_spec = registry.tasks.get(task)
-    unknown = set(settings["task"]) - TASK_TABLE_KEYS
-    if unknown:
-        raise SuiteError(f"suite {suite.name!r}: unknown key(s) {sorted(unknown)} in tasks.{task}")
     checkpoint_name = settings["task"].get("checkpoint", task_spec.default_checkpoint)
     if checkpoint_name is None:
-        raise SuiteError(f"suite {suite.name!r}: task {task!r} has no default checkpoint; set tasks.{task}.checkpoint")
+        raise SuiteError(f"{suite.where}: task {task!r} has no default checkpoint; set tasks.{task}.checkpoint")
     checkpoint = registry.checkpoints.get(checkpoint_name)
     if checkpoint.task != task:
         raise SuiteError(f"checkpoint {checkpoint_name!r} was trained for task {checkpoint.task!r}, not {task!r}")
     try:
         params = config_to_dict(build_config(algo_cls, settings["algorithm"]))
     except (TypeError, ValueError) as exc:
-        raise SuiteError(f"suite {suite.name!r}: {exc}") from None
+        raise SuiteError(f"{suite.where}: {algorithm} on {task}: {exc}") from None
     budget = settings["budget"]
     if budget["n_envs"] % budget["env_groups"]:
-        raise SuiteError(f"suite {suite.name!r}: n_envs {budget['n_envs']} is not divisible by env_groups")
+        raise SuiteError(
+            f"{suite.where}: n_envs {budget['n_envs']} is not divisible by env_groups {budget['env_groups']} "
+            f"(for {algorithm}+{arm} on {task})"
+        )
     config = {
         "schema": SCHEMA,
         "task": task_spec.describe(),
         "checkpoint": checkpoint.describe(),
         "algorithm": {"name": algorithm, "version": algo_cls.version, "params": params},
         "arm": arm,
-        "optimizers": _optimizer_for_roles(suite, settings, arm, algo_cls.roles),
+        "optimizers": _optimizer_for_roles(suite, settings, arm, algo_cls.roles, built),
         "seed": seed,
         "budget": budget,
     }
@@ -119,9 +196,11 @@ def _cell(suite: Suite, algorithm: str, arm: str, task: str, seed: int) -> Cell:
 
 
 def plan(suite: Suite) -> list[Cell]:
-    """Every cell of ``suite`` in a stable order (task, algorithm, arm, seed)."""
+    """Every cell of ``suite`` in a stable order (task, algorithm, arm, seed), after :func:`check_suite`."""
+    check_suite(suite)
+    built: set[str] = set()
     return [
-        _cell(suite, algorithm, arm, task, seed)
+        _cell(suite, algorithm, arm, task, seed, built)
         for task in suite.tasks
         for algorithm in suite.algorithms
         for arm in suite.arms
@@ -148,5 +227,7 @@ def select(
             present = {getattr(c, key) for c in cells}
             missing = values - present
             if missing:
-                raise SuiteError(f"--{key} {sorted(missing)} is not in this suite (it has {sorted(present)})")
+                raise SuiteError(
+                    f"{SELECT_FLAGS[key]} {sorted(missing)} is not in this suite (it has {sorted(present)})"
+                )
     return [c for c in cells if all(v is None or getattr(c, k) in v for k, v in wanted.items())]

@@ -252,6 +252,7 @@ class EnvPool:
             truncated=torch.from_numpy(truncated).to(dev),
             next_obs=torch.from_numpy(final_obs).to(dev),
             extras={k: torch.cat([p[2][k] for p, _ in parts]) for k in extras_keys},
+            continuation_obs=torch.from_numpy(np.concatenate([r[0] for _, r in parts])).to(dev),
         )
         return transition, reward, terminated | truncated, success
 

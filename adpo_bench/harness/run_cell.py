@@ -6,12 +6,18 @@ task can save it, so a cell resumed after a kill continues exactly as if it had 
 for a task that cannot, the envs restart from a seed derived from (cell seed, iteration) and the
 cell's summary lists that resume as inexact. Evaluation runs one full episode on each eval env
 from the same start states every time, inside a forked RNG, so it never perturbs training.
+
+Divergence is an outcome, not a failure: when an iteration's losses or metrics, a network's
+parameters or an evaluation turn non-finite, the cell stops there, before anything non-finite is
+checkpointed or logged, and records where (``diverged.json``) with the evaluations it made; the
+leaderboard scores the evaluations it never made at the task's floor (report/collect.py).
 """
 
 from __future__ import annotations
 
 import math
 import platform
+import sys
 import time
 import traceback
 from collections.abc import Iterable
@@ -25,6 +31,7 @@ from tqdm.auto import tqdm
 from adpo_bench import registry
 from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, OptimizerFactory, build_config
 from adpo_bench.checkpoints.io import CheckpointError, load_checkpoint
+from adpo_bench.fileio import CorruptFile, remove_stale_temporaries, sync_jsonl
 from adpo_bench.harness.plan import Cell
 from adpo_bench.harness.rollout import EnvPool, EpisodeStats
 from adpo_bench.specs import TaskSpec
@@ -61,6 +68,27 @@ def _episode_row(task: TaskSpec, stats: EpisodeStats) -> dict[str, Any]:
         "n_episodes": len(returns),
         "episode_length_mean": float(np.mean(stats.lengths)),
     }
+
+
+def non_finite_value(row: dict[str, Any]) -> str | None:
+    """The first key of ``row`` whose number is NaN or infinite."""
+    for key, value in row.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            return key
+    return None
+
+
+def non_finite_tensor(algorithm: Algorithm) -> str | None:
+    """``network.parameter`` of the first floating-point parameter or buffer holding a NaN or inf."""
+    for network, module in algorithm.networks.items():
+        for name, tensor in module.state_dict().items():
+            if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+                return f"{network}.{name}"
+    return None
+
+
+def evaluation_schedule(n_iterations: int, eval_every: int) -> list[int]:
+    return [i for i in range(1, n_iterations + 1) if i % eval_every == 0 or i == n_iterations]
 
 
 @dataclass
@@ -175,7 +203,13 @@ class CellRunner:
     def run(self, *, progress_bar: bool = False) -> dict[str, Any]:
         n_iterations = self.budget["n_iterations"]
         steps_per_iteration = self.budget["n_envs"] * self.budget["n_steps"] * self.task.act_steps
-        state = self.dir.load_checkpoint()
+        notes: list[str] = []
+
+        def say(message: str) -> None:
+            notes.append(message)
+            print(f"adpo-bench: {message}", file=sys.stderr, flush=True)
+
+        state = self.dir.load_checkpoint(say)
         if state is not None:
             self.algo.load_state_dict(state["algorithm"])
             torch.set_rng_state(state["rng"]["torch"])
@@ -188,10 +222,12 @@ class CellRunner:
                 self.train_envs.load_state(_to_numpy(state["envs"]))
             else:
                 self.train_envs.reset(iteration_seed(self.cell.seed, progress.iteration))
-            progress.resumes.append({"iteration": progress.iteration, "exact": exact})
+            progress.resumes.append({"iteration": progress.iteration, "exact": exact, **_recovered(notes)})
         else:
             self.dir.reset_logs()
             progress = Progress()
+            if notes:
+                progress.resumes.append({"iteration": 0, "exact": True, **_recovered(notes)})
             self.train_envs.reset(iteration_seed(self.cell.seed, 0))
             start = time.perf_counter()
             curve, iterations = [self._evaluate(progress)], []
@@ -216,38 +252,88 @@ class CellRunner:
             t1 = time.perf_counter()
             metrics = self.algo.update(it)
             t2 = time.perf_counter()
+            row = {
+                "iteration": it + 1,
+                "env_steps": progress.env_steps + steps_per_iteration,
+                "rollout_s": t1 - t0,
+                "update_s": t2 - t1,
+                "env_steps_per_s": steps_per_iteration / (t2 - t0),
+                "rollout_env_steps_per_s": steps_per_iteration / (t1 - t0),
+                "train_return_mean": float(np.mean(episodes.returns)) if episodes.returns else None,
+                "train_episodes": len(episodes.returns),
+                **{k: float(v) for k, v in metrics.items()},
+            }
+            bad = non_finite_value(row)
+            tensor = None if bad is not None else non_finite_tensor(self.algo)
+            if bad is not None or tensor is not None:
+                quantity = bad if bad is not None else f"parameter {tensor}"
+                value = repr(row[bad]) if bad is not None else "non-finite"
+                bar.close()
+                return self._diverged(it + 1, quantity, value, progress, curve, iterations)
             progress.iteration += 1
             progress.env_steps += steps_per_iteration
             progress.elapsed += t2 - t0
-            iterations.append(
-                {
-                    "iteration": progress.iteration,
-                    "env_steps": progress.env_steps,
-                    "rollout_s": t1 - t0,
-                    "update_s": t2 - t1,
-                    "env_steps_per_s": steps_per_iteration / (t2 - t0),
-                    "rollout_env_steps_per_s": steps_per_iteration / (t1 - t0),
-                    "train_return_mean": float(np.mean(episodes.returns)) if episodes.returns else None,
-                    "train_episodes": len(episodes.returns),
-                    **{k: float(v) for k, v in metrics.items()},
-                }
-            )
+            iterations.append(row)
+            self.dir.append_iteration(row)  # a live view; a resume rewrites the rows past its checkpoint
             if progress.iteration % self.budget["eval_every"] == 0 or progress.iteration == n_iterations:
                 t3 = time.perf_counter()
-                row = self._evaluate(progress)
+                evaluation = self._evaluate(progress)
                 progress.elapsed += time.perf_counter() - t3
+                bad = non_finite_value(evaluation)
+                if bad is not None:
+                    bar.close()
+                    return self._diverged(
+                        progress.iteration, f"evaluation {bad}", repr(evaluation[bad]), progress, curve, iterations
+                    )
                 since = [r for r in iterations if r["iteration"] > curve[-1]["iteration"]]
                 seconds = sum(r["rollout_s"] + r["update_s"] for r in since)
-                row.update(wall_time=progress.elapsed, env_steps_per_s=len(since) * steps_per_iteration / seconds)
-                curve.append(row)
+                evaluation.update(
+                    wall_time=progress.elapsed, env_steps_per_s=len(since) * steps_per_iteration / seconds
+                )
+                curve.append(evaluation)
             if progress.iteration % self.checkpoint_every == 0 or progress.iteration == n_iterations:
                 self._save(progress, curve, iterations)
             bar.update(1)
             bar.set_postfix(ret=f"{curve[-1]['eval_return_mean']:.1f}")
         bar.close()
-        summary = summarize(self.task, curve, iterations, progress)
+        summary = {**summarize(self.task, curve, iterations, progress), "outcome": "finished"}
         self.dir.mark_done(summary)
         return summary
+
+    def _diverged(
+        self,
+        iteration: int,
+        quantity: str,
+        value: str,
+        progress: Progress,
+        curve: list[dict[str, Any]],
+        iterations: list[dict[str, Any]],
+    ) -> dict[str, Any]:
+        """Record the finite part of the run and where it stopped; nothing non-finite is written."""
+        steps_per_iteration = self.budget["n_envs"] * self.budget["n_steps"] * self.task.act_steps
+        planned = evaluation_schedule(self.budget["n_iterations"], self.budget["eval_every"])
+        divergence = {
+            "iteration": iteration,
+            "quantity": quantity,
+            "value": value,
+            "last_evaluation": curve[-1]["iteration"],
+            "unevaluated": [[i, i * steps_per_iteration] for i in planned if i > curve[-1]["iteration"]],
+        }
+        sync_jsonl(self.dir.curve_jsonl, curve)
+        sync_jsonl(self.dir.iterations_jsonl, iterations)
+        summary = {**summarize(self.task, curve, iterations, progress), "outcome": "diverged", "diverged": divergence}
+        self.dir.mark_diverged(divergence, summary)
+        print(
+            f"adpo-bench: {self.cell.label} diverged at iteration {iteration} ({quantity} is {value}); "
+            "recorded as a diverged outcome",
+            file=sys.stderr,
+            flush=True,
+        )
+        return summary
+
+
+def _recovered(notes: list[str]) -> dict[str, Any]:
+    return {"recovered": notes} if notes else {}
 
 
 def summarize(
@@ -273,16 +359,23 @@ def summarize(
 
 def run_cell(cell_dir: CellDir, *, threads: int | None = None, progress_bar: bool = False) -> dict[str, Any]:
     """Run (or resume) the cell stored in ``cell_dir``; records a failure before re-raising it."""
-    cell = Cell.from_record(cell_dir.read_cell()["cell"])
+    try:
+        cell = Cell.from_record(cell_dir.read_cell()["cell"])
+    except (KeyError, TypeError) as exc:
+        raise CorruptFile(
+            f"{cell_dir.cell_json} is corrupt (lacks {exc}); restore it, or delete the folder {cell_dir.path} "
+            "to run the cell afresh"
+        ) from None
     with cell_dir.lock():
         if cell_dir.summary_json.exists():
             return cell_dir.summary() or {}
+        remove_stale_temporaries(cell_dir.path)
         runner = None
         try:
             runner = CellRunner(cell, cell_dir, threads=threads)
             summary = runner.run(progress_bar=progress_bar)
         except BaseException as exc:
-            if not isinstance(exc, KeyboardInterrupt):
+            if not isinstance(exc, KeyboardInterrupt | SystemExit):  # interrupted or told to exit (requeue): no failure
                 cell_dir.mark_failed(
                     {
                         "error": f"{type(exc).__name__}: {exc}",

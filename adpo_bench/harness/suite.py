@@ -4,6 +4,8 @@
 
     [suite]
     name = "smoke"
+    description = "what it compares"     # shown by `adpo-bench list suites`
+    expected_time = "9 min, 2 workers"   # how long it took where it was measured, said with the machine
     tasks = ["reach"]
     algorithms = ["dppo"]
     optimizers = ["adamw", "adapg"]      # arm names, keys of [optimizers.*]
@@ -44,16 +46,26 @@ A sweep varies one hyperparameter of one arm; each value becomes an arm of its o
 
 A candidate arm without ``roles`` optimizes the ``actor`` role only (ADPO adapts the policy's
 optimizer; critics keep the baseline's). ``roles = "all"`` makes it replace every optimizer.
+
+Reading a suite checks what needs no registry: every name (suite, tasks, algorithms, arms, also the
+generated sweep arms) against the one pattern of :mod:`adpo_bench.names`, seeds, budget and
+execution values, and that every table and override names something the suite has. Planning it
+(:func:`adpo_bench.harness.plan.plan`) checks the rest before any cell exists: algorithm
+parameters against their Config's types, optimizer hyperparameters against the optimizer's
+signature, checkpoints.
 """
 
 from __future__ import annotations
 
 import copy
+import difflib
 import importlib.resources
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from adpo_bench.names import LEADERBOARDS_DIR, InvalidName, check_name
 
 BUDGET_DEFAULTS: dict[str, Any] = {
     "n_iterations": 20,
@@ -64,9 +76,17 @@ BUDGET_DEFAULTS: dict[str, Any] = {
     "env_groups": 1,
     "reset_every_iteration": False,
 }
-EXECUTION_DEFAULTS: dict[str, Any] = {"env_workers": 0, "checkpoint_every": None, "device": "cpu", "workers": 1}
+EXECUTION_DEFAULTS: dict[str, Any] = {
+    "env_workers": 0,
+    "checkpoint_every": None,
+    "device": "cpu",
+    "workers": 1,
+    "cpus_per_cell": None,  # CPUs the ray and slurm executors reserve per cell (default: its torch threads)
+    "gpus_per_cell": 0.0,  # GPUs per cell; ray shares one among cells at a fraction, slurm takes whole ones
+}
 DEFAULT_CANDIDATE_ROLES = ["actor"]
 ARM_KEYS = ("optimizer", "roles")
+OVERRIDE_MATCHERS = {"algorithm": "algorithms", "task": "tasks", "optimizer": "arms"}
 
 
 class SuiteError(ValueError):
@@ -98,7 +118,13 @@ class Suite:
     overrides: list[dict[str, Any]]
     source: str = ""
     raw: dict[str, Any] = field(default_factory=dict)
+    expected_time: str = ""  # free text: how long the whole suite takes, on what machine
     sweep: dict[str, Any] | None = None
+
+    @property
+    def where(self) -> str:
+        """How errors name this suite: its file."""
+        return f"suite {self.source or self.name}"
 
     def resolved(self, algorithm: str, task: str, arm: str) -> dict[str, Any]:
         """Suite-level settings for one (algorithm, task, arm) after every matching override."""
@@ -131,7 +157,11 @@ class Suite:
         if roles == "all":
             roles = None
         elif roles is not None and (not isinstance(roles, list) or not all(isinstance(r, str) for r in roles)):
-            raise SuiteError(f"suite {self.name!r}: optimizers.{name}.roles must be a list of role names or 'all'")
+            raise SuiteError(f"{self.where} [optimizers.{name}]: 'roles' must be a list of role names or 'all'")
+        if not isinstance(optimizer, str):
+            raise SuiteError(
+                f"{self.where} [optimizers.{name}]: 'optimizer' must be a registry name, got {optimizer!r}"
+            )
         return Arm(name, optimizer, tuple(roles) if roles is not None else None, table)
 
 
@@ -173,11 +203,87 @@ def _require(table: dict[str, Any], key: str, kind: type, where: str) -> Any:
     return value
 
 
+def _name(value: Any, what: str, where: str) -> str:
+    try:
+        return check_name(value, what, where)
+    except InvalidName as exc:
+        raise SuiteError(str(exc)) from None
+
+
 def _string_list(table: dict[str, Any], key: str, where: str) -> list[str]:
     value = _require(table, key, list, where)
     if not value or not all(isinstance(v, str) for v in value):
         raise SuiteError(f"{where}: {key!r} must be a non-empty list of names")
+    duplicates = sorted({v for v in value if value.count(v) > 1})
+    if duplicates:
+        raise SuiteError(f"{where}: {key!r} names {', '.join(map(repr, duplicates))} more than once")
+    what = {"tasks": "task name", "algorithms": "algorithm name", "optimizers": "optimizer arm name"}.get(key, "name")
+    for v in value:
+        _name(v, what, where)
     return list(value)
+
+
+def _known(name: str, known: list[str], what: str, where: str) -> None:
+    if name not in known:
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise SuiteError(f"{where}: {name!r} is not one of the suite's {what} ({', '.join(known)}){hint}")
+
+
+def _table(raw: Any, where: str) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise SuiteError(f"{where}: must be a table, got {raw!r}")
+    return dict(raw)
+
+
+def _tables(raw: Any, where: str) -> dict[str, dict[str, Any]]:
+    if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
+        raise SuiteError(f"{where}: must hold one table per name")
+    return dict(raw)
+
+
+def _seeds(value: Any, where: str) -> list[int]:
+    if isinstance(value, int) and not isinstance(value, bool) and value > 0:
+        return list(range(value))
+    if (
+        isinstance(value, list)
+        and value
+        and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
+        and len(set(value)) == len(value)
+    ):
+        return list(value)
+    raise SuiteError(
+        f"{where}: 'seeds' must be a positive count or a list of distinct non-negative integers, got {value!r}"
+    )
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _check_execution(execution: dict[str, Any], where: str) -> None:
+    _check_keys(execution, set(EXECUTION_DEFAULTS), where)
+    for key, value in execution.items():
+        if key == "device" and not isinstance(value, str):
+            raise SuiteError(f"{where}: 'device' must be a torch device name, got {value!r}")
+        if key == "env_workers" and (isinstance(value, bool) or value not in (0, 1)):
+            raise SuiteError(f"{where}: 'env_workers' must be 0 (envs in the cell's process) or 1, got {value!r}")
+        if key == "gpus_per_cell" and (isinstance(value, bool) or not isinstance(value, int | float) or value < 0):
+            raise SuiteError(f"{where}: 'gpus_per_cell' must be a number >= 0, got {value!r}")
+        if key in ("workers", "checkpoint_every", "cpus_per_cell") and not (
+            _positive_int(value) or (value is None and key != "workers")
+        ):
+            raise SuiteError(f"{where}: {key!r} must be a positive integer, got {value!r}")
+
+
+def _check_budget(budget: dict[str, Any], where: str) -> None:
+    _check_keys(budget, set(BUDGET_DEFAULTS), where)
+    for key, value in budget.items():
+        if isinstance(BUDGET_DEFAULTS[key], bool):
+            if not isinstance(value, bool):
+                raise SuiteError(f"{where}: {key!r} must be true or false, got {value!r}")
+        elif not _positive_int(value):
+            raise SuiteError(f"{where}: {key!r} must be a positive integer, got {value!r}")
 
 
 def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
@@ -195,44 +301,34 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     if not isinstance(head, dict):
         raise SuiteError(f"{where}: missing [suite] table")
     _check_keys(
-        head, {"name", "description", "tasks", "algorithms", "optimizers", "baseline", "seeds"}, f"{where} [suite]"
+        head,
+        {"name", "description", "expected_time", "tasks", "algorithms", "optimizers", "baseline", "seeds"},
+        f"{where} [suite]",
     )
-    name = _require(head, "name", str, f"{where} [suite]")
-    seeds_raw = head.get("seeds", 3)
-    if isinstance(seeds_raw, int) and seeds_raw > 0:
-        seeds = list(range(seeds_raw))
-    elif isinstance(seeds_raw, list) and seeds_raw and all(isinstance(s, int) for s in seeds_raw):
-        seeds = list(seeds_raw)
-    else:
-        raise SuiteError(f"{where} [suite]: 'seeds' must be a positive count or a list of integers")
+    for key in ("description", "expected_time"):
+        if not isinstance(head.get(key, ""), str):
+            raise SuiteError(f"{where} [suite]: {key!r} must be a string, got {head[key]!r}")
+    name = _name(_require(head, "name", str, f"{where} [suite]"), "suite name", f"{where} [suite]")
+    if name == LEADERBOARDS_DIR:
+        raise SuiteError(f"{where} [suite]: the name {name!r} is kept for a result store's leaderboards folder")
+    seeds = _seeds(head.get("seeds", 3), f"{where} [suite]")
     arms = _string_list(head, "optimizers", f"{where} [suite]")
     baseline = head.get("baseline", arms[0])
     if baseline not in arms:
         raise SuiteError(f"{where} [suite]: baseline {baseline!r} is not among optimizers {arms}")
     budget = dict(BUDGET_DEFAULTS)
-    _check_keys(raw.get("budget", {}), set(BUDGET_DEFAULTS), f"{where} [budget]")
-    budget.update(raw.get("budget", {}))
+    budget.update(_table(raw.get("budget", {}), f"{where} [budget]"))
+    _check_budget(budget, f"{where} [budget]")
     execution = dict(EXECUTION_DEFAULTS)
-    _check_keys(raw.get("execution", {}), set(EXECUTION_DEFAULTS), f"{where} [execution]")
-    execution.update(raw.get("execution", {}))
-    for key, value in budget.items():
-        if isinstance(BUDGET_DEFAULTS[key], bool):
-            if not isinstance(value, bool):
-                raise SuiteError(f"{where} [budget]: {key!r} must be true or false, got {value!r}")
-        elif isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise SuiteError(f"{where} [budget]: {key!r} must be a positive integer, got {value!r}")
+    execution.update(_table(raw.get("execution", {}), f"{where} [execution]"))
+    _check_execution(execution, f"{where} [execution]")
     overrides = raw.get("overrides", [])
     if not isinstance(overrides, list):
         raise SuiteError(f"{where}: 'overrides' must be an array of tables ([[overrides]])")
-    for i, ov in enumerate(overrides):
-        _check_keys(
-            ov,
-            {"algorithm", "task", "optimizer", "budget", "execution", "optimizers", "algorithms", "tasks"},
-            f"{where} overrides[{i}]",
-        )
     suite = Suite(
         name=name,
-        description=str(head.get("description", "")),
+        description=head.get("description", ""),
+        expected_time=head.get("expected_time", ""),
         tasks=_string_list(head, "tasks", f"{where} [suite]"),
         algorithms=_string_list(head, "algorithms", f"{where} [suite]"),
         arms=arms,
@@ -240,18 +336,59 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
         seeds=seeds,
         budget=budget,
         execution=execution,
-        optimizer_tables=dict(raw.get("optimizers", {})),
-        algorithm_tables=dict(raw.get("algorithms", {})),
-        task_tables=dict(raw.get("tasks", {})),
+        optimizer_tables=_tables(raw.get("optimizers", {}), f"{where} [optimizers]"),
+        algorithm_tables=_tables(raw.get("algorithms", {}), f"{where} [algorithms]"),
+        task_tables=_tables(raw.get("tasks", {}), f"{where} [tasks]"),
         overrides=overrides,
         source=source,
         raw=raw,
     )
+    for i, ov in enumerate(overrides):
+        _check_override(ov, f"{where} overrides[{i}]")
     if "sweep" in raw:
         _expand_sweep(suite, raw["sweep"], where)
     for arm in suite.arms:
         suite.arm(arm, suite.optimizer_tables)
     return suite
+
+
+def _check_override(ov: Any, where: str) -> None:
+    if not isinstance(ov, dict):
+        raise SuiteError(f"{where}: must be a table")
+    _check_keys(
+        ov, {"algorithm", "task", "optimizer", "budget", "execution", "optimizers", "algorithms", "tasks"}, where
+    )
+    for key in OVERRIDE_MATCHERS:
+        pattern = ov.get(key)
+        names = pattern if isinstance(pattern, list) else [pattern]
+        if pattern is not None and (not names or not all(isinstance(n, str) for n in names)):
+            raise SuiteError(f"{where}: {key!r} must be a name or a list of names")
+    for section in ("optimizers", "algorithms", "tasks"):
+        _tables(ov.get(section, {}), f"{where} {section}")
+    _check_budget(_table(ov.get("budget", {}), f"{where} budget"), f"{where} budget")
+    _check_execution(_table(ov.get("execution", {}), f"{where} execution"), f"{where} execution")
+
+
+def check_references(suite: Suite) -> None:
+    """Every table and override names a task, algorithm or arm of the suite (a misspelt one would
+    silently apply to nothing)."""
+    swept = [suite.sweep["arm"]] if suite.sweep is not None else []
+    for section, tables, known in (
+        ("optimizers", suite.optimizer_tables, suite.arms + swept),
+        ("algorithms", suite.algorithm_tables, suite.algorithms),
+        ("tasks", suite.task_tables, suite.tasks),
+    ):
+        for table_name in tables:
+            _known(table_name, known, section, f"{suite.where} [{section}.{table_name}]")
+    for i, ov in enumerate(suite.overrides):
+        where = f"{suite.where} overrides[{i}]"
+        for key, attribute in OVERRIDE_MATCHERS.items():
+            pattern = ov.get(key)
+            for n in [] if pattern is None else pattern if isinstance(pattern, list) else [pattern]:
+                _known(n, getattr(suite, attribute), f"{key}s", f"{where} {key}")
+        for section, known in (("optimizers", suite.arms), ("algorithms", suite.algorithms), ("tasks", suite.tasks)):
+            for table_name in ov.get(section, {}):
+                _known(table_name, known, section, f"{where} {section}.{table_name}")
 
 
 def sweep_arm_name(arm: str, parameter: str, value: Any) -> str:
@@ -272,7 +409,9 @@ def _expand_sweep(suite: Suite, sweep: Any, where: str) -> None:
         raise SuiteError(f"{where} [sweep]: needs a hyperparameter name and a non-empty list of values")
     generated = {}
     for value in values:
-        name = sweep_arm_name(arm, parameter, value)
+        name = _name(sweep_arm_name(arm, parameter, value), f"arm for {parameter} = {value!r}", f"{where} [sweep]")
+        if name in generated or name in suite.arms:
+            raise SuiteError(f"{where} [sweep]: the value {value!r} makes the arm {name!r} twice")
         table = dict(suite.optimizer_tables.get(arm, {}))
         table.setdefault("optimizer", arm)
         table[parameter] = value

@@ -32,17 +32,20 @@ class DiffusionConfig:
     activation: str = "relu"
     residual: bool = True
     denoised_clip: float = 1.0
+    cond_mlp_dims: tuple[int, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["mlp_dims"] = list(self.mlp_dims)
+        out["cond_mlp_dims"] = list(self.cond_mlp_dims)
         return out
 
     @staticmethod
     def from_dict(data: dict[str, Any]) -> DiffusionConfig:
         data = dict(data)
         data["mlp_dims"] = tuple(data["mlp_dims"])
+        data["cond_mlp_dims"] = tuple(data.get("cond_mlp_dims", ()))
         return DiffusionConfig(**data)
 
 
@@ -71,6 +74,7 @@ class DiffusionPolicy(nn.Module):
             config.time_dim,
             config.activation,
             config.residual,
+            config.cond_mlp_dims,
         )
         betas = cosine_beta_schedule(config.denoising_steps)
         alphas = 1.0 - betas

@@ -71,8 +71,21 @@ class SinusoidalTimeEmbedding(nn.Module):
         return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+def encoder(in_dim: int, widths: Sequence[int], act: str) -> nn.Sequential:
+    """(Linear → act) per width, the last layer activated too (the reference's ``cond_mlp``)."""
+    layers: list[nn.Module] = []
+    for width in widths:
+        layers += [nn.Linear(in_dim, width), activation(act)]
+        in_dim = width
+    return nn.Sequential(*layers)
+
+
 class DiffusionMLP(nn.Module):
-    """ε-network: input [flattened noisy chunk, time embedding, observation] → flattened ε."""
+    """ε-network: input [flattened noisy chunk, time embedding, observation feature] → flattened ε.
+
+    The observation feature is the observation itself, or with ``cond_mlp_dims`` its encoding by
+    an activated MLP of those widths (the reference's square network: [512, 64]).
+    """
 
     def __init__(
         self,
@@ -83,6 +96,7 @@ class DiffusionMLP(nn.Module):
         time_dim: int = 16,
         act: str = "relu",
         residual: bool = True,
+        cond_mlp_dims: Sequence[int] = (),
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim, self.horizon = obs_dim, act_dim, horizon
@@ -92,13 +106,18 @@ class DiffusionMLP(nn.Module):
             nn.Mish(),
             nn.Linear(2 * time_dim, time_dim),
         )
-        in_dim = act_dim * horizon + time_dim + obs_dim
+        self.cond_encoder = encoder(obs_dim, cond_mlp_dims, act) if cond_mlp_dims else None
+        cond_dim = cond_mlp_dims[-1] if cond_mlp_dims else obs_dim
+        in_dim = act_dim * horizon + time_dim + cond_dim
         body = ResidualMLP if residual else MLP
         self.body = body(in_dim, mlp_dims, act_dim * horizon, act)
 
     def forward(self, x: Tensor, t: Tensor, obs: Tensor) -> Tensor:
         batch = x.shape[0]
-        h = torch.cat([x.reshape(batch, -1), self.time_embedding(t), obs.reshape(batch, -1)], dim=-1)
+        cond = obs.reshape(batch, -1)
+        if self.cond_encoder is not None:
+            cond = self.cond_encoder(cond)
+        h = torch.cat([x.reshape(batch, -1), self.time_embedding(t), cond], dim=-1)
         return self.body(h).view(batch, self.horizon, self.act_dim)
 
 

@@ -41,6 +41,7 @@ class PretrainConfig:
     mlp_dims: tuple[int, ...] = (512, 512, 512)
     time_dim: int = 16
     activation: str = "relu"
+    cond_mlp_dims: tuple[int, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -81,6 +82,7 @@ def pretrain(
             mlp_dims=tuple(config.mlp_dims),
             time_dim=config.time_dim,
             activation=config.activation,
+            cond_mlp_dims=tuple(config.cond_mlp_dims),
         )
     )
     make_optimizer = registry.optimizers.get("adamw")
@@ -120,6 +122,7 @@ def pretrain(
 def config_for(task: TaskSpec, **overrides: Any) -> PretrainConfig:
     """The task's pre-training defaults (``TaskSpec.pretrain``) with ``overrides`` on top."""
     settings = {**task.pretrain, **overrides}
-    if "mlp_dims" in settings:
-        settings["mlp_dims"] = tuple(settings["mlp_dims"])
+    for key in ("mlp_dims", "cond_mlp_dims"):
+        if key in settings:
+            settings[key] = tuple(settings[key])
     return PretrainConfig(**settings)

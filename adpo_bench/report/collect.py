@@ -4,6 +4,13 @@ The per-seed score is declared up front: the **final score**, the mean of the la
 cell's evaluations (at least one) of its task's ``score_metric`` (D4RL-normalised return for
 locomotion, success rate for manipulation), and as a secondary sample-efficiency score the
 **AUC**, the mean height of that metric's learning curve over env steps.
+
+A **diverged** cell (its losses, parameters or an evaluation turned non-finite, run_cell.py) is
+scored by the rule :data:`DIVERGED_RULE`: its curve keeps the evaluations it made and continues at
+the task's floor at every evaluation its budget planned after the divergence, so both scores
+count the collapse. The floor is 0 for the normalised score and the success rate, the task's
+reference-minimum return (normalised 0) for the return, or the cell's own lowest return where the
+task has no reference scores.
 """
 
 from __future__ import annotations
@@ -11,10 +18,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from adpo_bench.fileio import CorruptFile
 from adpo_bench.stats import auc_score, final_score
-from adpo_bench.store.layout import DONE, ResultStore
+from adpo_bench.store.layout import DIVERGED, DONE, CellDir, ResultStore
 
 FINAL_FRACTION = 0.1
+DIVERGED_RULE = (
+    "a diverged cell keeps the evaluations it made and scores its task's floor (normalised score 0, i.e. the "
+    "reference-minimum return; success rate 0) at every evaluation its budget planned after it diverged"
+)
 
 
 @dataclass(frozen=True)
@@ -32,6 +44,7 @@ class CellResult:
     auc: float
     pretrained: float
     summary: dict[str, Any]
+    diverged: dict[str, Any] | None = None  # where it stopped (iteration, quantity), for a diverged cell
 
 
 @dataclass
@@ -43,7 +56,7 @@ class SuiteResults:
     algorithms: list[str]
     metrics: dict[str, str]
     cells: list[CellResult] = field(default_factory=list)
-    missing: int = 0
+    missing: int = 0  # planned cells with no finished (or diverged) result yet
     sweep: dict[str, Any] | None = None
 
     def select(self, **match: Any) -> list[CellResult]:
@@ -60,6 +73,26 @@ def metric_value(row: dict[str, Any], metric: str) -> float:
     return float(row["eval_return_mean"] if value is None else value)
 
 
+def _floored(cell_dir: CellDir, divergence: dict[str, Any], curve: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The curve a diverged cell is scored on: its own evaluations, then the floor where it made none."""
+    try:
+        task = cell_dir.read_cell()["cell"]["config"]["task"]
+        unevaluated = [(int(i), int(steps)) for i, steps in divergence["unevaluated"]]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CorruptFile(
+            f"{cell_dir.path}: cell.json or diverged.json lacks what scoring a diverged cell needs ({exc}); "
+            "delete the cell's summary.json and diverged.json, then `adpo-bench run` runs it again"
+        ) from None
+    normalised = task.get("score_min") is not None and task.get("score_max") is not None
+    floor_return = task["score_min"] if normalised else min(float(r["eval_return_mean"]) for r in curve)
+    floor = {
+        "eval_return_mean": float(floor_return),
+        "normalized_score": 0.0 if normalised else None,
+        "success_rate": 0.0 if task.get("has_success") else None,
+    }
+    return [*curve, *({"iteration": i, "env_steps": steps, **floor} for i, steps in unevaluated)]
+
+
 def collect(store: ResultStore, suite: str) -> SuiteResults:
     plan = store.read_plan(suite)
     if plan is None:
@@ -74,10 +107,14 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
         sweep=plan.get("sweep"),
     )
     for record, cell_dir in store.planned_cells(suite):
-        if cell_dir.status() != DONE:
+        status = cell_dir.status()
+        curve = cell_dir.curve() if status in (DONE, DIVERGED) else []
+        if not curve:
             results.missing += 1
             continue
-        curve = cell_dir.curve()
+        divergence = cell_dir.divergence() if status == DIVERGED else None
+        if divergence is not None:
+            curve = _floored(cell_dir, divergence, curve)
         metric = results.metrics[record["task"]]
         steps = [int(r["env_steps"]) for r in curve]
         values = [metric_value(r, metric) for r in curve]
@@ -96,6 +133,7 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
                 auc=auc_score(steps, values) if len(steps) > 1 else values[0],
                 pretrained=values[0],
                 summary=cell_dir.summary() or {},
+                diverged=divergence,
             )
         )
     return results

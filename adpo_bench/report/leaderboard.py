@@ -1,21 +1,33 @@
 """Leaderboards: a pure function of the result store, byte-identical when regenerated.
 
 ``<out>/<suite>/README.md`` (verdicts, rankings, curves), ``verdicts.csv``, ``rankings.csv``,
-``scores.csv`` (every cell's numbers) and ``curves/<task>.png``.
+``scores.csv`` (every cell's numbers), ``aggregates.csv``, ``curves/<task>.png`` and, apart from
+them, ``timings.csv``: each cell's wall time and env steps per second, which depend on the machine
+and so differ between two runs that agree on every other byte. ``.leaderboard-files.json``
+lists what the leaderboard wrote; a regeneration deletes only files listed there that it no
+longer writes, never anything else in the folder.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from adpo_bench.fileio import atomic_write_bytes
-from adpo_bench.report.collect import FINAL_FRACTION, SuiteResults, collect
+from adpo_bench.fileio import atomic_write_bytes, atomic_write_json
+from adpo_bench.names import PathEscape, inside
+from adpo_bench.report.collect import DIVERGED_RULE, FINAL_FRACTION, SuiteResults, collect
 from adpo_bench.report.plots import METRIC_LABELS, plot_sensitivity, plot_task
 from adpo_bench.report.study import TABLE2_OMEGA
 from adpo_bench.report.tables import (
+    AGGREGATE_COLUMNS,
+    RANKING_COLUMNS,
+    SENSITIVITY_COLUMNS,
+    STUDY_COLUMNS,
+    VERDICT_COLUMNS,
     VerdictCell,
     aggregate_rows,
     best_values,
@@ -28,6 +40,25 @@ from adpo_bench.report.tables import (
 )
 from adpo_bench.store.layout import ResultStore
 
+MANIFEST = ".leaderboard-files.json"
+SCORE_COLUMNS = (
+    "task",
+    "algorithm",
+    "arm",
+    "seed",
+    "cell_id",
+    "metric",
+    "outcome",
+    "diverged_at",
+    "final",
+    "auc",
+    "pretrained",
+    "pretrained_return",
+    "final_return",
+    "env_steps",
+)
+TIMING_COLUMNS = ("task", "algorithm", "arm", "seed", "cell_id", "iterations", "wall_time_s", "mean_env_steps_per_s")
+
 
 def _fmt(value: Any) -> str:
     if isinstance(value, float):
@@ -35,11 +66,10 @@ def _fmt(value: Any) -> str:
     return "" if value is None else str(value)
 
 
-def _csv(rows: list[dict[str, Any]]) -> bytes:
-    if not rows:
-        return b""
+def _csv(rows: list[dict[str, Any]], columns: Sequence[str]) -> bytes:
+    """``columns`` as the header, whatever the rows hold; a cell a row lacks is empty."""
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(rows[0]), lineterminator="\n")
+    writer = csv.DictWriter(buffer, fieldnames=list(columns), restval="", lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow({k: _fmt(v) for k, v in row.items()})
@@ -83,16 +113,64 @@ def score_rows(results: SuiteResults) -> list[dict[str, Any]]:
             "seed": c.seed,
             "cell_id": c.cell_id,
             "metric": c.metric,
+            "outcome": "finished" if c.diverged is None else "diverged",
+            "diverged_at": None if c.diverged is None else c.diverged.get("iteration"),
             "final": c.final,
             "auc": c.auc,
             "pretrained": c.pretrained,
             "pretrained_return": c.returns[0],
             "final_return": c.returns[-1],
             "env_steps": c.steps[-1],
+        }
+        for c in sorted(results.cells, key=lambda c: (c.task, c.algorithm, c.arm, c.seed))
+    ]
+
+
+def timing_rows(results: SuiteResults) -> list[dict[str, Any]]:
+    """Machine-dependent numbers, kept out of every other table."""
+    return [
+        {
+            "task": c.task,
+            "algorithm": c.algorithm,
+            "arm": c.arm,
+            "seed": c.seed,
+            "cell_id": c.cell_id,
+            "iterations": c.summary.get("iterations"),
             "wall_time_s": c.summary.get("wall_time_s"),
             "mean_env_steps_per_s": c.summary.get("mean_env_steps_per_s"),
         }
         for c in sorted(results.cells, key=lambda c: (c.task, c.algorithm, c.arm, c.seed))
+    ]
+
+
+def _diverged_section(results: SuiteResults) -> list[str]:
+    diverged = sorted(
+        (c for c in results.cells if c.diverged is not None), key=lambda c: (c.task, c.algorithm, c.arm, c.seed)
+    )
+    if not diverged:
+        return []
+    return [
+        "## Diverged cells",
+        "",
+        f"{len(diverged)} cell(s) stopped when a loss, a parameter or an evaluation turned non-finite. Scoring: "
+        f"{DIVERGED_RULE}.",
+        "",
+        _markdown_table(
+            ["task", "method", "seed", "diverged at iteration", "quantity", "last evaluation"],
+            [
+                [
+                    c.task,
+                    f"{c.algorithm}+{c.arm}",
+                    str(c.seed),
+                    str(c.diverged.get("iteration")),
+                    f"{c.diverged.get('quantity')} = {c.diverged.get('value')}",
+                    f"iteration {c.diverged.get('last_evaluation')}",
+                ]
+                for c in diverged
+                if c.diverged is not None
+            ],
+        ),
+        "",
     ]
 
 
@@ -246,6 +324,7 @@ def render_markdown(
         parts += [_markdown_table(header, rows), ""]
         if arm == "adapg":
             parts += _study_section(results, study)
+    parts += _diverged_section(results)
     parts += _aggregate_section(aggregates)
     parts += _sensitivity_section(results, sensitivity)
     parts += ["## Rankings", ""]
@@ -273,7 +352,7 @@ def render_markdown(
                         f"{r['auc_mean']:.3f}",
                         f"{r['pretrained_mean']:.3f}",
                         f"{r['pretrained_return_mean']:.1f} → {r['final_return_mean']:.1f}",
-                        str(r["seeds"]),
+                        str(r["seeds"]) + (f" ({r['diverged']} diverged)" if r["diverged"] else ""),
                     ]
                     for r in task_rows
                 ],
@@ -284,16 +363,31 @@ def render_markdown(
         "Every number: `scores.csv` (per cell), `rankings.csv`, `verdicts.csv`, `aggregates.csv`"
         + (", `study.csv`" if study else "")
         + (", `sensitivity.csv`" if sensitivity else "")
-        + ".",
+        + "; wall times, which depend on the machine, in `timings.csv`.",
         "",
     ]
     return "\n".join(parts)
 
 
+def _previously_written(folder: Path) -> list[Path]:
+    """The files the last regeneration wrote, as its manifest lists them (none if it has none)."""
+    try:
+        listed = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    paths = []
+    for entry in listed if isinstance(listed, list) else []:
+        try:
+            paths.append(inside(folder, entry))
+        except (PathEscape, TypeError, AttributeError):
+            continue  # a hand-edited manifest names nothing outside the folder
+    return paths
+
+
 def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
     """Regenerate the leaderboard of ``suite`` under ``out/suite``; returns that folder."""
     results = collect(store, suite)
-    folder = Path(out) / suite
+    folder = inside(out, suite)
     cells = verdicts(results)
     ranked = rankings(results)
     study = study_rows(cells)
@@ -302,26 +396,28 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
     markdown = render_markdown(results, cells, ranked, study, aggregates, sensitivity)
     written = [folder / "README.md"]
     atomic_write_bytes(written[0], markdown.encode())
-    tables = {
-        "verdicts": verdict_rows(cells),
-        "rankings": ranked,
-        "scores": score_rows(results),
-        "aggregates": aggregates,
-        "study": study,
-        "sensitivity": sensitivity,
+    tables: dict[str, tuple[list[dict[str, Any]], Sequence[str]]] = {
+        "verdicts": (verdict_rows(cells), VERDICT_COLUMNS),
+        "rankings": (ranked, RANKING_COLUMNS),
+        "scores": (score_rows(results), SCORE_COLUMNS),
+        "aggregates": (aggregates, AGGREGATE_COLUMNS),
+        "study": (study, STUDY_COLUMNS),
+        "sensitivity": (sensitivity, SENSITIVITY_COLUMNS),
+        "timings": (timing_rows(results), TIMING_COLUMNS),
     }
-    for name, rows in tables.items():
-        if rows:
+    for name, (rows, columns) in tables.items():
+        if rows or name not in ("study", "sensitivity"):
             written.append(folder / f"{name}.csv")
-            atomic_write_bytes(written[-1], _csv(rows))
+            atomic_write_bytes(written[-1], _csv(rows, columns))
     for task in results.tasks:
         if results.select(task=task):
-            written.append(folder / "curves" / f"{task}.png")
+            written.append(inside(folder, "curves", f"{task}.png"))
             plot_task(results, task, written[-1])
             if sensitivity:
-                written.append(folder / "curves" / f"sensitivity-{task}.png")
+                written.append(inside(folder, "curves", f"sensitivity-{task}.png"))
                 plot_sensitivity(results, sensitivity, task, written[-1])
-    for stale in [*folder.glob("*.csv"), *folder.glob("*.md"), *folder.glob("curves/*.png")]:
-        if stale not in written:
-            stale.unlink()
+    stale = [p for p in _previously_written(folder) if p not in written]
+    atomic_write_json(folder / MANIFEST, {"files": sorted(str(p.relative_to(folder)) for p in written)})
+    for path in stale:
+        path.unlink(missing_ok=True)
     return folder

@@ -1,7 +1,11 @@
-"""Verdict tables and rankings from collected results, as rows for Markdown and CSV."""
+"""Verdict tables and rankings from collected results, as rows for Markdown and CSV.
+
+Each table has a fixed column set (the ``*_COLUMNS`` constants), whatever its rows hold.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +19,50 @@ from adpo_bench.stats import Verdict, aggregate_iqm, average_poi, verdict_table
 STUDY_NAMES = {"dppo": "ADPPO", "dipo": "ADIPO", "idql": "AIDQL", "dql": "ADQL", "qsm": "AQSM", "dawr": "ADAWR"}
 STUDY_ORDER = ("dppo", "dipo", "idql", "dql", "qsm", "dawr")
 CI_RESAMPLES = 10_000
+
+VERDICT_COLUMNS = ("arm", "task", "algorithm", *(f.name for f in dataclasses.fields(Verdict)))
+RANKING_COLUMNS = (
+    "rank",
+    "task",
+    "method",
+    "algorithm",
+    "arm",
+    "metric",
+    "final_mean",
+    "final_ci_low",
+    "final_ci_high",
+    "auc_mean",
+    "pretrained_mean",
+    "final_return_mean",
+    "pretrained_return_mean",
+    "seeds",
+    "diverged",
+)
+STUDY_COLUMNS = ("task", "algorithm", "study", "study_label", "ours", "agree")
+AGGREGATE_COLUMNS = (
+    "method",
+    "algorithm",
+    "arm",
+    "tasks",
+    "runs",
+    "iqm",
+    "iqm_ci_low",
+    "iqm_ci_high",
+    "avg_poi",
+    "avg_poi_ci_low",
+    "avg_poi_ci_high",
+)
+SENSITIVITY_COLUMNS = (
+    "task",
+    "algorithm",
+    "arm",
+    "parameter",
+    "value",
+    "final_mean",
+    "final_ci_low",
+    "final_ci_high",
+    "seeds",
+)
 
 
 def ordered_algorithms(algorithms: list[str]) -> list[str]:
@@ -93,6 +141,7 @@ def rankings(results: SuiteResults) -> list[dict[str, Any]]:
                         "final_return_mean": float(np.mean([c.returns[-1] for c in cells])),
                         "pretrained_return_mean": float(np.mean([c.returns[0] for c in cells])),
                         "seeds": len(cells),
+                        "diverged": sum(c.diverged is not None for c in cells),
                     }
                 )
         task_rows.sort(key=lambda r: (-r["final_mean"], r["method"]))

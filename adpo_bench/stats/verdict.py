@@ -10,11 +10,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Hashable, Mapping
-from itertools import chain, combinations
 from typing import Any, Literal, TypeVar
 
 import numpy as np
-from scipy.stats import mannwhitneyu, rankdata
+from scipy.stats import PermutationMethod, mannwhitneyu, rankdata
 
 from adpo_bench.stats._common import (
     FloatArray,
@@ -64,7 +63,9 @@ def rank_test_pvalues(x: Scores, y: Scores) -> tuple[float, float]:
 
     * No ties in the pooled sample: scipy's exact null distribution of U.
     * Ties, at most ``MAX_ENUMERATED_SPLITS`` ways to split the pooled values into the two arms:
-      exact permutation test on the mid-rank U, enumerating every split.
+      the exact permutation test on the mid-rank U, every split enumerated
+      (``PermutationMethod(n_resamples=inf)``); an arm of one seed, which scipy's permutation test
+      refuses, is counted directly: each pooled value in turn is that seed.
     * Ties and more splits than that: scipy's normal approximation with tie and continuity correction.
     """
     candidate = as_sample(x, "x")
@@ -72,25 +73,26 @@ def rank_test_pvalues(x: Scores, y: Scores) -> tuple[float, float]:
     pooled = np.concatenate([candidate, baseline])
     if np.unique(pooled).size == pooled.size:
         return _scipy_pvalues(candidate, baseline, "exact")
-    if math.comb(pooled.size, candidate.size) <= MAX_ENUMERATED_SPLITS:
-        return _enumerated_pvalues(pooled, candidate.size)
-    return _scipy_pvalues(candidate, baseline, "asymptotic")
+    if math.comb(pooled.size, candidate.size) > MAX_ENUMERATED_SPLITS:
+        return _scipy_pvalues(candidate, baseline, "asymptotic")
+    if min(candidate.size, baseline.size) == 1:
+        return _single_seed_pvalues(pooled, candidate.size)
+    return _scipy_pvalues(candidate, baseline, PermutationMethod(n_resamples=np.inf))
 
 
-def _scipy_pvalues(candidate: FloatArray, baseline: FloatArray, method: str) -> tuple[float, float]:
+def _scipy_pvalues(candidate: FloatArray, baseline: FloatArray, method: str | PermutationMethod) -> tuple[float, float]:
     greater = mannwhitneyu(candidate, baseline, alternative="greater", method=method).pvalue
     less = mannwhitneyu(candidate, baseline, alternative="less", method=method).pvalue
     return float(greater), float(less)
 
 
-def _enumerated_pvalues(pooled: FloatArray, n_x: int) -> tuple[float, float]:
-    doubled_ranks = np.rint(2.0 * rankdata(pooled)).astype(np.int64)
-    observed = doubled_ranks[:n_x].sum()
-    n_splits = math.comb(pooled.size, n_x)
-    members = chain.from_iterable(combinations(range(pooled.size), n_x))
-    splits = np.fromiter(members, dtype=np.intp, count=n_splits * n_x).reshape(n_splits, n_x)
-    rank_sums = doubled_ranks[splits].sum(axis=1)
-    return float(np.mean(rank_sums >= observed)), float(np.mean(rank_sums <= observed))
+def _single_seed_pvalues(pooled: FloatArray, n_x: int) -> tuple[float, float]:
+    """The exact permutation p-values when one arm holds a single value: U of the candidate grows
+    with the candidate's mid-rank, or falls with the single baseline value's."""
+    ranks = rankdata(pooled)
+    if n_x == 1:
+        return float(np.mean(ranks >= ranks[0])), float(np.mean(ranks <= ranks[0]))
+    return float(np.mean(ranks <= ranks[-1])), float(np.mean(ranks >= ranks[-1]))
 
 
 def min_achievable_p(n_x: int, n_y: int) -> float:

@@ -5,36 +5,99 @@
     <results>/<suite>/plan.json                      the suite as last planned (every cell id)
     <results>/<suite>/<task>/<algo>/<arm>/seed<k>-<id12>/
         cell.json           resolved config + provenance (written before the cell starts)
-        curve.jsonl         one row per evaluation, append-only
-        iterations.jsonl    one row per training iteration (timings, losses), append-only
-        checkpoint.pt       model, optimizer, RNG and buffer state of a running cell
+        curve.jsonl         one row per evaluation, append-only, written with the checkpoint that covers it
+        iterations.jsonl    one row per training iteration (timings, losses), appended as each one ends
+        checkpoint.pt       model, optimizer, RNG and buffer state of a running cell, sealed by its sha256
+        checkpoint.pt.prev  the checkpoint before it, kept for when the newest is torn or corrupt
         summary.json        written last and atomically: the done marker
+        diverged.json       where a diverged cell stopped (written just before its summary)
         failed.json         the error of a failed attempt
         .lock               held (flock) while a process runs the cell
+    <results>/leaderboards/<suite>/                  the store's leaderboards (report/leaderboard.py)
 
-Checkpoints are written before the rows they cover are appended, so the JSONL files never run
-ahead of the checkpoint; on resume they are rewritten from it. A kill -9 at any moment leaves
-every file either complete or with one torn last line that readers drop.
+Checkpoints are written before the curve rows they cover are appended, so curve.jsonl never runs
+ahead of the checkpoint. Iteration rows are appended as each iteration ends, so that a running
+cell can be watched (``adpo-bench status -v``, the progress of ``adpo-bench run``); they may run
+ahead of the checkpoint by the iterations since it. On resume both files are made to hold exactly
+the checkpoint's rows (the rows past it are dropped and written again as the cell reruns those
+iterations). A kill -9 at any moment leaves every file either complete or with one torn last line
+that readers drop. Every path built from a
+name (a suite's, or a relpath read back from plan.json) is checked to lie inside the store.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import io
 import os
 import socket
+import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from adpo_bench.fileio import atomic_write_bytes, atomic_write_json, read_json, read_jsonl, sync_jsonl
+from adpo_bench.fileio import (
+    CorruptFile,
+    append_jsonl,
+    atomic_write_bytes,
+    atomic_write_json,
+    read_jsonl,
+    read_record,
+    sync_jsonl,
+)
+from adpo_bench.names import LEADERBOARDS_DIR, InvalidName, PathEscape, check_name, inside, is_valid_name
 
-PENDING, RUNNING, PARTIAL, DONE, FAILED = "pending", "running", "partial", "done", "failed"
-STATUSES = (PENDING, RUNNING, PARTIAL, DONE, FAILED)
+PENDING, RUNNING, PARTIAL, DONE, DIVERGED, FAILED = "pending", "running", "partial", "done", "diverged", "failed"
+STATUSES = (PENDING, RUNNING, PARTIAL, DONE, DIVERGED, FAILED)
+FINISHED = (DONE, DIVERGED)
+# A resume checkpoint is torch.save's bytes followed by this tag and their sha256 in hex.
+SEAL_TAG = b"\n#adpo-bench checkpoint sha256 "
+SEAL_LENGTH = len(SEAL_TAG) + 64 + 1
+PLAN_KEYS: dict[str, type] = {
+    "suite": str,
+    "baseline": str,
+    "arms": list,
+    "tasks": list,
+    "algorithms": list,
+    "metrics": dict,
+}
+PLAN_CELL_KEYS: dict[str, type] = {
+    "cell_id": str,
+    "relpath": str,
+    "algorithm": str,
+    "arm": str,
+    "task": str,
+    "seed": int,
+}
+
+
+class CorruptCheckpoint(ValueError):
+    """A resume checkpoint that is torn or whose bytes do not match its recorded sha256."""
+
+
+def seal(payload: bytes) -> bytes:
+    return payload + SEAL_TAG + hashlib.sha256(payload).hexdigest().encode() + b"\n"
+
+
+def unseal(data: bytes) -> bytes | None:
+    """The payload of a sealed checkpoint, None when ``data`` ends in no seal (torn, or unsealed);
+    :class:`CorruptCheckpoint` when the seal does not match the bytes."""
+    trailer = data[-SEAL_LENGTH:]
+    if len(data) < SEAL_LENGTH or not trailer.startswith(SEAL_TAG) or not trailer.endswith(b"\n"):
+        return None
+    payload = data[:-SEAL_LENGTH]
+    if hashlib.sha256(payload).hexdigest().encode() != trailer[len(SEAL_TAG) : -1]:
+        raise CorruptCheckpoint("its bytes do not match its recorded sha256")
+    return payload
+
+
+def _say(message: str) -> None:
+    print(f"adpo-bench: {message}", file=sys.stderr, flush=True)
 
 
 class CellBusy(RuntimeError):
@@ -50,7 +113,9 @@ class CellDir:
         self.curve_jsonl = self.path / "curve.jsonl"
         self.iterations_jsonl = self.path / "iterations.jsonl"
         self.checkpoint_pt = self.path / "checkpoint.pt"
+        self.previous_pt = self.path / "checkpoint.pt.prev"
         self.summary_json = self.path / "summary.json"
+        self.diverged_json = self.path / "diverged.json"
         self.failed_json = self.path / "failed.json"
         self.lock_file = self.path / ".lock"
 
@@ -68,12 +133,12 @@ class CellDir:
 
     def status(self) -> str:
         if self.summary_json.exists():
-            return DONE
+            return DIVERGED if self.diverged_json.exists() else DONE
         if self.is_locked():
             return RUNNING
         if self.failed_json.exists():
             return FAILED
-        if self.checkpoint_pt.exists():
+        if self.checkpoint_pt.exists() or self.previous_pt.exists():
             return PARTIAL
         return PENDING
 
@@ -100,7 +165,7 @@ class CellDir:
         atomic_write_json(self.cell_json, record)
 
     def read_cell(self) -> dict[str, Any]:
-        return read_json(self.cell_json)  # type: ignore[no-any-return]
+        return read_record(self.cell_json, f"restore it, or delete the folder {self.path} to run the cell afresh")
 
     def curve(self) -> list[dict[str, Any]]:
         return read_jsonl(self.curve_jsonl)
@@ -109,41 +174,97 @@ class CellDir:
         return read_jsonl(self.iterations_jsonl)
 
     def summary(self) -> dict[str, Any] | None:
-        return read_json(self.summary_json) if self.summary_json.exists() else None
+        if not self.summary_json.exists():
+            return None
+        return read_record(self.summary_json, "delete it, then `adpo-bench run` runs the cell again")
+
+    def divergence(self) -> dict[str, Any] | None:
+        if not self.diverged_json.exists():
+            return None
+        return read_record(self.diverged_json, "delete it and summary.json, then `adpo-bench run` runs the cell again")
 
     def failure(self) -> dict[str, Any] | None:
-        return read_json(self.failed_json) if self.failed_json.exists() else None
+        if not self.failed_json.exists():
+            return None
+        return read_record(self.failed_json, "delete it; the cell then resumes from its checkpoint")
 
     # --- checkpoints -----------------------------------------------------------------------
     def save_checkpoint(
         self, state: dict[str, Any], curve: list[dict[str, Any]], iterations: list[dict[str, Any]]
     ) -> None:
-        """Persist ``state`` with every row so far, then append the rows the files lack."""
+        """Persist ``state`` with every row so far (the last checkpoint kept as the previous one),
+        then append the rows the files lack."""
         state = {**state, "curve": curve, "iterations": iterations}
         buffer = io.BytesIO()
         torch.save(state, buffer)
-        atomic_write_bytes(self.checkpoint_pt, buffer.getvalue())
+        if self.checkpoint_pt.exists():
+            os.replace(self.checkpoint_pt, self.previous_pt)
+        atomic_write_bytes(self.checkpoint_pt, seal(buffer.getvalue()))
         sync_jsonl(self.curve_jsonl, curve)
         sync_jsonl(self.iterations_jsonl, iterations)
 
-    def load_checkpoint(self) -> dict[str, Any] | None:
-        if not self.checkpoint_pt.exists():
-            return None
-        state = torch.load(self.checkpoint_pt, map_location="cpu", weights_only=True)
-        # The logs may hold a torn line or lack rows appended after the checkpoint: make them match it.
-        sync_jsonl(self.curve_jsonl, state["curve"])
-        sync_jsonl(self.iterations_jsonl, state["iterations"])
-        return state  # type: ignore[no-any-return]
+    def append_iteration(self, row: dict[str, Any]) -> None:
+        """Append one finished iteration's row; the next checkpoint covers it (``sync_jsonl`` finds it there)."""
+        append_jsonl(self.iterations_jsonl, [row])
+
+    def _read_checkpoint(self, path: Path) -> dict[str, Any]:
+        data = path.read_bytes()
+        payload = unseal(data)
+        try:
+            # unsealed: torn by a kill, or written before checkpoints were sealed (then it loads whole)
+            state = torch.load(io.BytesIO(data if payload is None else payload), map_location="cpu", weights_only=True)
+        except Exception as exc:
+            reason = "no checksum at its end: torn or truncated" if payload is None else "unreadable"
+            raise CorruptCheckpoint(f"{reason}; torch.load fails with {type(exc).__name__}") from None
+        if not isinstance(state, dict) or not {"curve", "iterations"} <= set(state):
+            raise CorruptCheckpoint("not a cell checkpoint")
+        return state
+
+    def load_checkpoint(self, say: Callable[[str], None] = _say) -> dict[str, Any] | None:
+        """The newest good checkpoint; a torn or corrupt one is removed and the previous one used.
+
+        ``say`` gets one line for each checkpoint that had to be set aside."""
+        for path in (self.checkpoint_pt, self.previous_pt):
+            if not path.exists():
+                continue
+            try:
+                state = self._read_checkpoint(path)
+            except CorruptCheckpoint as exc:
+                path.unlink()
+                fallback = (
+                    "resuming from checkpoint.pt.prev"
+                    if path == self.checkpoint_pt and self.previous_pt.exists()
+                    else "restarting the cell from its first iteration"
+                )
+                say(f"{path} is corrupt ({exc}); removed it, {fallback}")
+                continue
+            # The logs may hold a torn line, lack rows the checkpoint has, or hold iteration rows past it: match it.
+            sync_jsonl(self.curve_jsonl, state["curve"])
+            sync_jsonl(self.iterations_jsonl, state["iterations"])
+            return state
+        return None
 
     def reset_logs(self) -> None:
-        for path in (self.curve_jsonl, self.iterations_jsonl, self.checkpoint_pt):
+        for path in (self.curve_jsonl, self.iterations_jsonl, self.checkpoint_pt, self.previous_pt):
             path.unlink(missing_ok=True)
+
+    def clear_outcome(self) -> None:
+        """Forget a finished cell's outcome and logs, so that it runs again from scratch."""
+        for path in (self.summary_json, self.diverged_json, self.failed_json):
+            path.unlink(missing_ok=True)
+        self.reset_logs()
 
     def mark_done(self, summary: dict[str, Any], keep_checkpoint: bool = False) -> None:
         atomic_write_json(self.summary_json, summary)
         self.failed_json.unlink(missing_ok=True)
         if not keep_checkpoint:
             self.checkpoint_pt.unlink(missing_ok=True)
+            self.previous_pt.unlink(missing_ok=True)
+
+    def mark_diverged(self, divergence: dict[str, Any], summary: dict[str, Any]) -> None:
+        """A finished outcome: where training stopped, then the summary (the done marker)."""
+        atomic_write_json(self.diverged_json, divergence)
+        self.mark_done(summary)
 
     def mark_failed(self, error: dict[str, Any]) -> None:
         atomic_write_json(self.failed_json, error)
@@ -156,10 +277,20 @@ class ResultStore:
         self.root = Path(root)
 
     def suite_dir(self, suite: str) -> Path:
-        return self.root / suite
+        check_name(suite, "suite name", f"result store {self.root}")
+        if suite == LEADERBOARDS_DIR:
+            raise InvalidName(f"result store {self.root}: the name {suite!r} is kept for the store's leaderboards")
+        return inside(self.root, suite)
+
+    def plan_json(self, suite: str) -> Path:
+        return self.suite_dir(suite) / "plan.json"
 
     def cell_dir(self, suite: str, relpath: str) -> CellDir:
-        return CellDir(self.suite_dir(suite) / relpath)
+        return CellDir(inside(self.suite_dir(suite), relpath))
+
+    def leaderboards(self) -> Path:
+        """Where this store's leaderboards go unless the user names another folder."""
+        return self.root / LEADERBOARDS_DIR
 
     def check_writable(self) -> None:
         try:
@@ -171,16 +302,32 @@ class ResultStore:
             raise PermissionError(f"results directory {self.root} is not writable ({exc.strerror})") from None
 
     def write_plan(self, suite: str, plan: dict[str, Any]) -> None:
-        atomic_write_json(self.suite_dir(suite) / "plan.json", plan)
+        atomic_write_json(self.plan_json(suite), plan)
 
     def read_plan(self, suite: str) -> dict[str, Any] | None:
-        path = self.suite_dir(suite) / "plan.json"
-        return read_json(path) if path.exists() else None  # type: ignore[no-any-return]
+        """The suite's plan, checked: every name valid and every cell folder inside the store."""
+        path = self.plan_json(suite)
+        if not path.exists():
+            return None
+        remedy = f"`adpo-bench run --suite {suite} …` rewrites it, or restore it from a copy"
+        plan = read_record(path, remedy)
+        try:
+            _check_plan(plan)
+            for record in plan["cells"]:
+                self.cell_dir(suite, record["relpath"])
+        except (InvalidName, PathEscape, TypeError, KeyError) as exc:
+            reason = f"lacks {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise CorruptFile(f"{path} is corrupt ({reason}); {remedy}") from None
+        return plan
 
     def suites(self) -> list[str]:
         if not self.root.exists():
             return []
-        return sorted(p.name for p in self.root.iterdir() if (p / "plan.json").exists())
+        return sorted(
+            p.name
+            for p in self.root.iterdir()
+            if is_valid_name(p.name) and p.name != LEADERBOARDS_DIR and (p / "plan.json").exists()
+        )
 
     def planned_cells(self, suite: str) -> list[tuple[dict[str, Any], CellDir]]:
         """(cell record, its folder) for every cell of the suite's current plan."""
@@ -188,3 +335,30 @@ class ResultStore:
         if plan is None:
             return []
         return [(rec, self.cell_dir(suite, rec["relpath"])) for rec in plan["cells"]]
+
+
+def _check_plan(plan: dict[str, Any]) -> None:
+    where = "plan"
+    for key, kind in PLAN_KEYS.items():
+        if not isinstance(plan[key], kind):
+            raise TypeError(f"{key!r} is not a {kind.__name__}")
+    for name in (plan["suite"], plan["baseline"]):
+        check_name(name, "name", where)
+    for key in ("arms", "tasks", "algorithms"):
+        for name in plan[key]:
+            check_name(name, key[:-1], where)
+    if not isinstance(plan["cells"], list):
+        raise TypeError("'cells' is not a list")
+    for i, record in enumerate(plan["cells"]):
+        if not isinstance(record, dict):
+            raise TypeError(f"cells[{i}] is not an object")
+        for key, kind in PLAN_CELL_KEYS.items():
+            if not isinstance(record[key], kind):
+                raise TypeError(f"cells[{i}].{key} is not a {kind.__name__}")
+        for key in ("algorithm", "arm", "task"):
+            check_name(record[key], key, f"cells[{i}]")
+            if record[key] not in plan[f"{key}s"]:
+                raise TypeError(f"cells[{i}].{key} {record[key]!r} is not among the plan's {key}s")
+    missing = [t for t in plan["tasks"] if not isinstance(plan["metrics"].get(t), str)]
+    if missing:
+        raise TypeError(f"'metrics' names no metric for {missing}")

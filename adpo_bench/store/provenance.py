@@ -46,9 +46,16 @@ def git_commit() -> str | None:
     return commit + ("-dirty" if dirty else "")
 
 
-def _plugin(kind: registry.Registry[Any], name: str) -> dict[str, str | None]:
+def plugin_record(kind: registry.Registry[Any], name: str) -> dict[str, str | None]:
+    """Where a registered item came from: its distribution and that distribution's installed version
+    (None for in-process registrations), and the entry point (``module:attr``) it was loaded from."""
     dist = kind.distribution(name)
-    return {"name": name, "distribution": dist, "version": _version(dist) if not dist.startswith("<") else None}
+    return {
+        "name": name,
+        "distribution": dist,
+        "version": _version(dist) if not dist.startswith("<") else None,
+        "entry_point": kind.origin(name),
+    }
 
 
 def provenance(cell: Cell) -> dict[str, Any]:
@@ -58,10 +65,10 @@ def provenance(cell: Cell) -> dict[str, Any]:
         "python": sys.version.split()[0],
         "git_commit": git_commit(),
         "plugins": {
-            "algorithm": _plugin(registry.algorithms, cell.algorithm),
-            "task": _plugin(registry.tasks, cell.task),
-            "checkpoint": _plugin(registry.checkpoints, cell.config["checkpoint"]["name"]),
-            "optimizers": [_plugin(registry.optimizers, name) for name in optimizers],
+            "algorithm": plugin_record(registry.algorithms, cell.algorithm),
+            "task": plugin_record(registry.tasks, cell.task),
+            "checkpoint": plugin_record(registry.checkpoints, cell.config["checkpoint"]["name"]),
+            "optimizers": [plugin_record(registry.optimizers, name) for name in optimizers],
         },
         "host": {"name": platform.node(), "machine": platform.machine(), "cpus": os.cpu_count()},
     }

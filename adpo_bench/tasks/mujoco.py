@@ -16,16 +16,16 @@ Scores are normalised with the D4RL reference returns (random and expert policie
 from __future__ import annotations
 
 from functools import partial
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 from numpy.typing import NDArray
 
 from adpo_bench.specs import TaskSpec
-from adpo_bench.tasks.base import ChunkedVectorEnv, FloatArray, Normalization
+from adpo_bench.tasks.base import FloatArray, Normalization
+from adpo_bench.tasks.vector import GymChunkedVectorEnv, Vectorization, box
 
 ENV_IDS: dict[str, str] = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5", "halfcheetah": "HalfCheetah-v5"}
 DIMS: dict[str, tuple[int, int]] = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6)}
@@ -37,14 +37,7 @@ D4RL_SCORES: dict[str, tuple[float, float]] = {
 ACT_STEPS = 4
 EPISODE_STEPS = 1000
 
-Vectorization = Literal["sync", "async"]
 INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-
-
-def box(space: gym.Space) -> gym.spaces.Box:
-    if not isinstance(space, gym.spaces.Box):
-        raise TypeError(f"expected a Box space, got {space}")
-    return space
 
 
 class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
@@ -107,7 +100,7 @@ def make_single_env(
     return ChunkedActionWrapper(gym.make(env_id, max_episode_steps=max_episode_steps), normalization, act_steps)
 
 
-class MujocoVectorEnv(ChunkedVectorEnv):
+class MujocoVectorEnv(GymChunkedVectorEnv):
     """``n_envs`` chunked, normalised copies of a Gymnasium MuJoCo env; env ``i`` is seeded ``seed + i``."""
 
     def __init__(
@@ -127,60 +120,15 @@ class MujocoVectorEnv(ChunkedVectorEnv):
                 "pass the Normalization saved with the checkpoint or computed from the data set"
             )
         factory = partial(make_single_env, env_id, normalization, act_steps, max_episode_steps)
-        vector_cls = {"sync": SyncVectorEnv, "async": AsyncVectorEnv}[vectorization]
-        self._vec = vector_cls([factory] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP)
-        self.env_id = env_id
-        self.normalization = normalization
-        self.num_envs = n_envs
-        self.act_steps = act_steps
-        self.max_episode_steps = max_episode_steps
-        self.single_observation_space = self._vec.single_observation_space
-        self.single_action_space = self._vec.single_action_space
-        self.observation_space = self._vec.observation_space
-        self.action_space = self._vec.action_space
-        self.obs_dim = box(self.single_observation_space).shape[0]
-        self.act_dim = box(self.single_action_space).shape[1]
-        self.metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
-        self._seed = seed
-        self._seeded = False
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[FloatArray, dict]:
-        if seed is None and not self._seeded:
-            seed = self._seed
-        self._seeded = True
-        obs, _ = self._vec.reset(seed=seed, options=options)
-        return obs, {}
-
-    def step(
-        self, actions: NDArray[Any]
-    ) -> tuple[FloatArray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
-        obs, reward, terminated, truncated, info = self._vec.step(np.asarray(actions, dtype=np.float32))
-        final_obs = obs.copy()
-        env_steps = self._info_array(info, "env_steps")
-        if "_final_obs" in info:
-            ended = info["_final_obs"]
-            final_obs[ended] = np.stack(info["final_obs"][ended])
-            env_steps = env_steps + self._info_array(info["final_info"], "env_steps")
-        return (
-            obs,
-            np.asarray(reward, dtype=np.float64),
-            np.asarray(terminated, dtype=bool),
-            np.asarray(truncated, dtype=bool),
-            {"final_obs": final_obs, "success": np.zeros(self.num_envs, dtype=bool), "env_steps": env_steps},
+        super().__init__(
+            [factory] * n_envs,
+            seed,
+            normalization,
+            act_steps=act_steps,
+            max_episode_steps=max_episode_steps,
+            vectorization=vectorization,
         )
-
-    def get_state(self) -> dict[str, Any]:
-        return {"envs": list(self._vec.get_attr("simulator_state"))}
-
-    def set_state(self, state: dict[str, Any]) -> None:
-        self._vec.set_attr("simulator_state", list(state["envs"]))
-
-    def _info_array(self, info: dict[str, Any], key: str) -> NDArray[np.int64]:
-        values = info.get(key)
-        return np.zeros(self.num_envs, dtype=np.int64) if values is None else np.asarray(values, dtype=np.int64)
-
-    def close(self, **kwargs: Any) -> None:
-        self._vec.close(**kwargs)
+        self.env_id = env_id
 
 
 def make_env(

@@ -1,15 +1,27 @@
-"""DAWR: TD(λ) targets, AWR weights, the critic's minibatches, a resumed run through the harness."""
+"""DAWR: TD(λ) targets, AWR weights, the critic's loss and minibatches, the reference switches, a resumed run
+through the harness."""
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import pytest
 import torch
 
-from adpo_bench.algorithms.dawr import DAWR, awr_actor_loss, awr_weights, normalize, td_lambda_targets, value_loss
+from adpo_bench.algorithms import dawr
+from adpo_bench.algorithms.dawr import (
+    DAWR,
+    all_pairs_value_loss,
+    awr_actor_loss,
+    awr_weights,
+    normalize,
+    reference_td_successors,
+    td_lambda_targets,
+    value_loss,
+)
 
-from .helpers import check_resume_matches, make_algorithm, rollout, snapshot, unchanged
+from .helpers import check_resume_matches, make_algorithm, record_calls, rollout, snapshot, unchanged
 
 
 # --- the math --------------------------------------------------------------------------------------
@@ -67,6 +79,54 @@ def test_actor_and_critic_losses_by_hand():
     assert value_loss(torch.tensor([1.0, 2.0]), torch.tensor([0.0, 4.0])).item() == pytest.approx(2.5)
 
 
+def test_the_reference_critic_loss_is_the_mean_over_all_state_target_pairs():
+    values = torch.tensor([1.0, 2.0], requires_grad=True)
+    targets = torch.tensor([0.0, 4.0])
+    # pairs (V_i − td_j)²: (1−0)² = 1, (1−4)² = 9, (2−0)² = 4, (2−4)² = 4 → 18 / 4
+    loss = all_pairs_value_loss(values, targets)
+    assert loss.item() == pytest.approx(4.5)
+    assert value_loss(values, targets).item() == pytest.approx(2.5)  # the per-sample loss: (1 + 4) / 2
+    # what the reference computes: a (B, 1) critic output against (B,) targets, broadcast
+    assert loss.item() == pytest.approx(torch.mean((values[:, None] - targets) ** 2).item())
+    # ∂/∂V_i = (2/B)(V_i − mean td): every value is pulled to the batch's mean target, 2
+    loss.backward()
+    assert torch.allclose(values.grad, torch.tensor([-1.0, 0.0]))
+
+
+def test_reference_td_successors_take_the_next_row_and_stop_only_at_terminations_and_the_end():
+    values = torch.tensor([[0.5, 1.0], [2.0, 3.0], [4.0, 5.0]])
+    terminated = torch.tensor([[False, True], [False, False], [False, False]])
+    next_values, ends, cut = reference_td_successors(values, terminated)
+    assert torch.equal(next_values, torch.tensor([[2.0, 3.0], [4.0, 5.0], [0.0, 0.0]]))
+    assert ends.tolist() == [[False, True], [False, False], [True, True]]
+    assert not cut.any()
+    assert not terminated[-1].any()  # the buffer's own flags are left alone
+
+
+def test_reference_td_bootstrap_matches_the_reference_recursion_across_a_truncation():
+    algo = make_algorithm(DAWR, {"buffer_size": 10, "reference_td_bootstrap": True, "td_alpha": 0.8})
+    rollout(algo, 3)  # one episode per env, truncated at t = 2
+    rollout(algo, 2)  # the next episodes
+    data = algo.buffer.ordered()
+    data["terminated"][3, 1] = True
+    values, targets = algo._td_targets(data, DAWR._episode_cuts(data))
+    # the reference's td_values: dones[-1] = 1; next = V[t + 1]·(1 − done[t]); val = α·δ + γλ(1 − done[t])·val
+    gamma, lam, alpha = algo.gamma, 0.95, 0.8
+    rewards, dones = data["reward"], data["terminated"].clone().float()
+    dones[-1] = 1.0
+    expected = torch.zeros_like(values)
+    val = torch.zeros(values.shape[1])
+    for t in range(values.shape[0] - 1, -1, -1):
+        next_value = values[t + 1] * (1 - dones[t]) if t < values.shape[0] - 1 else torch.zeros_like(val)
+        val = alpha * (rewards[t] + gamma * next_value - values[t]) + gamma * lam * (1 - dones[t]) * val
+        expected[t] = val + values[t]
+    assert torch.allclose(targets, expected, atol=1e-5)
+    fixed = make_algorithm(DAWR, {"buffer_size": 10, "td_alpha": 0.8})
+    fixed.critic.load_state_dict(algo.critic.state_dict())
+    _, fixed_targets = fixed._td_targets(data, DAWR._episode_cuts(data))
+    assert not torch.allclose(fixed_targets[2], expected[2])  # the fix bootstraps the truncation from its own end
+
+
 # --- the algorithm ---------------------------------------------------------------------------------
 def test_episode_cuts_find_truncations_resets_and_the_buffer_end():
     algo = make_algorithm(DAWR, {"buffer_size": 10})
@@ -85,13 +145,57 @@ def test_update_step_counts_and_the_reference_critic_sampling(monkeypatch: pytes
     metrics = algo.update(0)
     # 3·4·8 / 4 = 24 actor steps, 24 // 4 = 6 critic steps
     assert metrics["grad_steps"] == 24 and metrics["critic_grad_steps"] == 6
-    assert metrics["buffer_steps"] == 3 and 0.0 <= metrics["awr_clamped_frac"] <= 1.0
+    assert metrics["buffer_steps"] == 3
 
     quirky = make_algorithm(DAWR, {"batch_size": 64, "reference_critic_sampling": True})
     fixed = make_algorithm(DAWR, {"batch_size": 64})
     # the reference draws critic rows from range(buffer steps) in the flattened (steps × envs) buffer
     assert int(quirky._critic_indices(3, 12).max()) < 3
     assert int(fixed._critic_indices(3, 12).max()) >= 3
+
+
+@pytest.mark.parametrize("reference", [False, True])
+def test_the_critic_steps_on_the_loss_its_switch_names(reference: bool):
+    # 3·4·4 / 4 = 12 actor steps → 12 // 4 = 3 critic steps; the warm-up keeps the actor out
+    params = {"batch_size": 4, "replay_ratio": 4, "n_critic_warmup_itr": 1, "reference_critic_loss": reference}
+    algo = make_algorithm(DAWR, params)
+    rollout(algo, 3)
+    data = algo.buffer.ordered()
+    obs = data["obs"].reshape(12, -1)
+    critic = copy.deepcopy(algo.critic)
+    optimizer = torch.optim.AdamW(critic.parameters(), lr=algo.config.critic_lr, weight_decay=0.0)
+    _, targets = algo._td_targets(data, DAWR._episode_cuts(data))
+    loss_fn = all_pairs_value_loss if reference else value_loss
+    torch.manual_seed(7)
+    expected = []
+    for _ in range(3):
+        idx = torch.randint(0, 12, (4,))
+        loss = loss_fn(critic(obs[idx]), targets.reshape(12)[idx])
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        expected.append(loss.item())
+    torch.manual_seed(7)
+    metrics = algo.update(0)
+    assert metrics["critic_grad_steps"] == 3
+    assert metrics["critic_loss"] == pytest.approx(sum(expected) / 3, rel=1e-5)
+    for a, b in zip(critic.parameters(), algo.critic.parameters(), strict=True):
+        assert torch.allclose(a, b, atol=1e-6)
+
+
+def test_the_clamped_fraction_and_mean_weight_are_those_of_the_weights_used(monkeypatch: pytest.MonkeyPatch):
+    # max weight 1 clamps exactly the minibatch advantages above their mean: some of them, not all
+    algo = make_algorithm(DAWR, {"batch_size": 8, "replay_ratio": 4, "max_adv_weight": 1.0})
+    rollout(algo, 3)
+    calls = record_calls(monkeypatch, dawr, "awr_weights")
+    metrics = algo.update(0)
+    weights = [c.result for c in calls]
+    assert len(weights) == metrics["grad_steps"] == 6
+    expected_frac = sum(float((w >= 1.0).float().mean()) for w in weights) / 6
+    assert metrics["awr_clamped_frac"] == pytest.approx(expected_frac, rel=1e-6)
+    assert 0.0 < expected_frac < 1.0
+    assert metrics["awr_weight_mean"] == pytest.approx(sum(float(w.mean()) for w in weights) / 6, rel=1e-6)
+    assert all(torch.all(w <= 1.0) for w in weights)
 
 
 def test_warmup_trains_only_the_critic():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,7 @@ import torch
 
 from adpo_bench.algorithms.dql import DQL, dql_q_loss
 
-from .helpers import check_resume_matches, fill, make_algorithm, record_calls
+from .helpers import check_resume_matches, fill, make_algorithm, record_calls, snapshot, unchanged
 
 
 def test_q_loss_normalises_by_the_other_heads_mean_magnitude():
@@ -52,13 +53,25 @@ def test_only_the_differentiable_sample_is_left_unclamped(monkeypatch: pytest.Mo
     assert [(c.grad_enabled, c.kwargs.get("clip", True)) for c in calls] == [(False, True), (True, False)] * 2
 
 
-def test_dql_update_trains_both_networks_after_warmup():
-    params = {"batch_size": 4, "replay_ratio": 1, "n_critic_warmup_itr": 1, "critic_dims": [16, 16]}
+def test_dql_update_trains_only_the_critic_in_warmup_then_both_networks():
+    # one grad step per update (2 steps · 4 envs / batch 8), so the target's EMA step can be checked exactly
+    params = {"batch_size": 8, "replay_ratio": 1, "n_critic_warmup_itr": 1, "critic_dims": [16, 16]}
     algo = make_algorithm(DQL, params, n_steps=2)
     fill(algo)
-    assert set(algo.update(0)) == {"critic_loss", "grad_steps"}
-    metrics = algo.update(1)
-    assert {"bc_loss", "q_loss"} <= set(metrics)
+    for iteration, actor_trains in ((0, False), (1, True)):
+        actor, critic, target = snapshot(algo.actor), snapshot(algo.critic), snapshot(algo.critic_target)
+        metrics = algo.update(iteration)
+        assert metrics["grad_steps"] == 1
+        assert unchanged(actor, algo.actor) is not actor_trains
+        assert not unchanged(critic, algo.critic)
+        # target ← (1 − τ)·target + τ·critic, τ = 0.005, after the critic's step
+        for old, new, now in zip(target, algo.critic_target.parameters(), algo.critic.parameters(), strict=True):
+            assert torch.allclose(new, old + 0.005 * (now - old), atol=1e-7)
+        if actor_trains:
+            assert metrics["bc_loss"] > 0.0  # a denoising MSE
+            assert math.isfinite(metrics["q_loss"]) and metrics["q_loss"] != 0.0
+        else:
+            assert set(metrics) == {"critic_loss", "grad_steps"}
 
 
 def test_dql_cell_resumes_exactly(tmp_path: Path):

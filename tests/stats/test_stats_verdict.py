@@ -84,6 +84,22 @@ def test_exact_pvalues_with_ties_match_enumeration(x: list[float], y: list[float
     assert rank_test_pvalues(x, y) == pytest.approx(enumerated_pvalues(x, y))
 
 
+@pytest.mark.parametrize(
+    ("x", "y"),
+    [([1.0], [1.0, 2.0, 0.0]), ([2.0, 2.0, 3.0], [2.0]), ([1.0], [1.0]), ([0.0, 1.0, 1.0, 4.0], [1.0])],
+)
+def test_exact_pvalues_with_ties_and_a_single_seed_arm_match_enumeration(x: list[float], y: list[float]) -> None:
+    assert rank_test_pvalues(x, y) == pytest.approx(enumerated_pvalues(x, y), abs=1e-12)
+
+
+def test_exact_pvalues_on_random_tied_scores_match_enumeration() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        x = list(rng.integers(0, 3, size=rng.integers(1, 6)).astype(float))
+        y = list(rng.integers(0, 3, size=rng.integers(1, 6)).astype(float))
+        assert rank_test_pvalues(x, y) == pytest.approx(enumerated_pvalues(x, y), abs=1e-12), (x, y)
+
+
 def test_all_tied_values_give_no_evidence() -> None:
     assert rank_test_pvalues([2.0, 2.0, 2.0], [2.0, 2.0]) == pytest.approx((1.0, 1.0))
 

@@ -7,6 +7,10 @@ from typing import Any
 
 import torch
 
+from adpo_bench_example.lion import Lion
+
+__all__ = ["Lion", "sgd_nesterov"]
+
 
 def sgd_nesterov(params: Iterable[Any], lr: float = 1e-3, momentum: float = 0.9, **kwargs: Any) -> torch.optim.SGD:
     """SGD with Nesterov momentum; the harness passes ``lr`` and the suite arm's hyperparameters."""
