@@ -12,6 +12,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import torch
+
+from adpo_bench import registry
+from adpo_bench.checkpoints.io import load_checkpoint
+from adpo_bench.fileio import file_sha256
 from adpo_bench.harness.plan import Cell, plan, select
 from adpo_bench.harness.run_cell import prepare_cell
 from adpo_bench.harness.suite import load_suite
@@ -137,3 +143,36 @@ def kill_mid_run(cell_dir: CellDir, after_iterations: int = 3, timeout: float = 
     assert proc.poll() is None, "the cell finished (or failed) before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+
+
+def assert_shipped_checkpoint_acts(task_name: str, chunks: int) -> None:
+    """The task's default checkpoint matches its pinned hash and, in 2 envs for ``chunks`` chunks, acts within
+    [-1, 1] with the task's dims and gets finite observations and rewards."""
+    task = registry.tasks.get(task_name)
+    spec = registry.checkpoints.get(task.default_checkpoint)
+    assert spec.task == task_name and spec.path.exists()
+    assert file_sha256(spec.path) == spec.sha256
+    policy, norm = load_checkpoint(spec, task)
+    env = task.make_env(2, 0, norm)
+    obs, _ = env.reset(seed=0)
+    torch.manual_seed(0)
+    with torch.no_grad():
+        for _ in range(chunks):
+            actions, _ = policy.sample(torch.from_numpy(obs), deterministic=True)
+            assert actions.shape == (2, task.act_steps, task.act_dim)
+            assert torch.all(actions.abs() <= 1.0)
+            obs, reward, _, _, _ = env.step(actions.numpy())
+            assert obs.shape == (2, task.obs_dim) and np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
+    env.close()
+
+
+def evaluate_as_the_cli_does(checkpoint: str, episodes: int) -> dict[str, Any]:
+    """``adpo-bench evaluate CHECKPOINT --episodes N`` in process, with the CLI's one torch thread."""
+    from adpo_bench.harness.evaluate import evaluate_checkpoint
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return evaluate_checkpoint(checkpoint, episodes=episodes)
+    finally:
+        torch.set_num_threads(threads)

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import io
+import itertools
 import math
+import warnings
 
 import pytest
 import torch
 
-from adpo_bench.optimizers import ADAPG
+from adpo_bench.optimizers import ADAPG, adapg
 
 
 def _adapg_reference(theta0, grads, lr, b1, b2, lam, omega, eps):
@@ -147,3 +149,208 @@ def test_parameters_without_gradient_are_untouched():
 def test_invalid_hyperparameters_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ADAPG([torch.nn.Parameter(torch.zeros(1))], **kwargs)
+
+
+# --- the fused (torch.compile'd) step and the foreach step against a per-tensor reference ---------
+SHAPES = [(7,), (3, 5), (2, 3, 4), (1,)]
+PATHS = [pytest.param(False, id="foreach"), pytest.param(True, id="fused")]
+
+
+def _reference(thetas, grads_per_step, lr, betas, lam, omega, eps, weight_decay, bias_correction):
+    """Eq. 25 per tensor, as plainly as torch says it; a ``None`` gradient skips that tensor's step.
+    ``lr`` is one value or one per step."""
+    b1, b2 = betas
+    lrs = lr if isinstance(lr, list) else [lr] * len(grads_per_step)
+    thetas = [t.clone() for t in thetas]
+    ms = [torch.zeros_like(t) for t in thetas]
+    vs = [torch.zeros_like(t) for t in thetas]
+    hs = [t.clone() for t in thetas]
+    steps = [0] * len(thetas)
+    for lr, grads in zip(lrs, grads_per_step, strict=True):
+        for i, g in enumerate(grads):
+            if g is None:
+                continue
+            steps[i] += 1
+            ms[i] = b1 * ms[i] + (1 - b1) * g
+            vs[i] = b2 * vs[i] + (1 - b2) * g * g
+            m, v = ms[i], vs[i]
+            if bias_correction:
+                m, v = m / (1 - b1 ** steps[i]), v / (1 - b2 ** steps[i])
+            h = thetas[i] * (1 - lr * weight_decay) - lr * ((1 - lam) * g + lam * m) / (v.sqrt() + eps)
+            thetas[i] = omega * h + (1 - omega) * hs[i]
+            hs[i] = h
+    return thetas
+
+
+def _gradients(n_steps, dtype, skip=((2, 3), (3, 1))):
+    """Random gradients for SHAPES, ``None`` at the (step, tensor) pairs in ``skip``."""
+    generator = torch.Generator().manual_seed(5)
+    return [
+        [None if (step, i) in skip else torch.randn(s, generator=generator, dtype=dtype) for i, s in enumerate(SHAPES)]
+        for step in range(n_steps)
+    ]
+
+
+def _optimize(thetas, grads_per_step, groups=None, **kwargs):
+    params = [torch.nn.Parameter(t.clone()) for t in thetas]
+    opt = ADAPG([{"params": params[i : i + 1], **g} for i, g in enumerate(groups)] if groups else params, **kwargs)
+    for grads in grads_per_step:
+        for p, g in zip(params, grads, strict=True):
+            p.grad = g
+        opt.step()
+    return [p.detach() for p in params]
+
+
+@pytest.mark.parametrize("fused", PATHS)
+@pytest.mark.parametrize(
+    "omega, weight_decay, bias_correction", list(itertools.product([0.5, 1.0, 1.5], [0.0, 0.1], [False, True]))
+)
+def test_step_matches_per_tensor_reference(fused, omega, weight_decay, bias_correction):
+    torch.manual_seed(4)
+    thetas = [torch.randn(s, dtype=torch.float64) for s in SHAPES]
+    grads = _gradients(5, torch.float64)
+    hyper = dict(lr=0.01, betas=(0.8, 0.99), lam=0.7, omega=omega, eps=1e-8, weight_decay=weight_decay)
+    ours = _optimize(thetas, grads, bias_correction=bias_correction, fused=fused, **hyper)
+    expected = _reference(thetas, grads, bias_correction=bias_correction, **hyper)
+    for a, b in zip(ours, expected, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("fused", PATHS)
+def test_float32_step_matches_reference(fused):
+    torch.manual_seed(4)
+    thetas = [torch.randn(s) for s in SHAPES]
+    grads = _gradients(5, torch.float32)
+    hyper = dict(lr=0.01, betas=(0.9, 0.999), lam=0.9, omega=1.2, eps=1e-11, weight_decay=0.1)
+    ours = _optimize(thetas, grads, bias_correction=True, fused=fused, **hyper)
+    expected = _reference(
+        [t.double() for t in thetas],
+        [[None if g is None else g.double() for g in step] for step in grads],
+        bias_correction=True,
+        **hyper,
+    )
+    for a, b in zip(ours, expected, strict=True):
+        torch.testing.assert_close(a, b.float(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("fused", PATHS)
+def test_param_groups_keep_their_own_hyperparameters(fused):
+    torch.manual_seed(6)
+    thetas = [torch.randn(s, dtype=torch.float64) for s in SHAPES]
+    grads = _gradients(4, torch.float64, skip=())
+    groups = [
+        dict(lr=0.01, omega=0.5),
+        dict(lr=0.02, omega=1.5, weight_decay=0.1),
+        dict(lr=0.005, lam=0.2, bias_correction=True),
+        dict(betas=(0.5, 0.9)),
+    ]
+    defaults = dict(lr=0.03, betas=(0.9, 0.999), lam=0.9, omega=1.0, eps=1e-8, weight_decay=0.0, bias_correction=False)
+    ours = _optimize(thetas, grads, groups=groups, fused=fused, **defaults)
+    for i, group in enumerate(groups):
+        expected = _reference(thetas[i : i + 1], [step[i : i + 1] for step in grads], **{**defaults, **group})
+        torch.testing.assert_close(ours[i], expected[0], rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("fused", PATHS)
+def test_lr_from_a_scheduler_is_read_every_step(fused):
+    torch.manual_seed(9)
+    thetas = [torch.randn(s, dtype=torch.float64) for s in SHAPES]
+    grads = _gradients(4, torch.float64, skip=())
+    params = [torch.nn.Parameter(t.clone()) for t in thetas]
+    opt = ADAPG(params, lr=0.1, omega=1.2, fused=fused)
+    scheduler = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=0.5)
+    for step in grads:
+        for p, g in zip(params, step, strict=True):
+            p.grad = g
+        opt.step()
+        scheduler.step()
+    hyper = dict(betas=(0.9, 0.999), lam=0.9, omega=1.2, eps=1e-11, weight_decay=0.0, bias_correction=False)
+    expected = _reference(thetas, grads, lr=[0.1, 0.05, 0.025, 0.0125], **hyper)
+    for a, b in zip(params, expected, strict=True):
+        torch.testing.assert_close(a.detach(), b, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("fused", PATHS)
+def test_state_dict_round_trip_is_bit_identical_on_either_path(fused):
+    torch.manual_seed(7)
+    thetas = [torch.randn(s, dtype=torch.float64) for s in SHAPES]
+    grads = _gradients(7, torch.float64)
+    hyper = dict(lr=0.01, omega=1.3, weight_decay=0.05, bias_correction=True, fused=fused)
+    params = [torch.nn.Parameter(t.clone()) for t in thetas]
+    opt = ADAPG(params, **hyper)
+
+    def run(ps, o, steps):
+        for step in steps:
+            for p, g in zip(ps, step, strict=True):
+                p.grad = g
+            o.step()
+
+    run(params, opt, grads[:3])
+    buffer = io.BytesIO()
+    torch.save(opt.state_dict(), buffer)
+    buffer.seek(0)
+    twin = [torch.nn.Parameter(p.detach().clone()) for p in params]
+    twin_opt = ADAPG(twin, lr=1.0, fused=fused)
+    twin_opt.load_state_dict(torch.load(buffer, weights_only=True))
+    assert set(twin_opt.state_dict()["state"][0]) == {"step", "exp_avg", "exp_avg_sq", "h_prev"}
+    run(params, opt, grads[3:])
+    run(twin, twin_opt, grads[3:])
+    for a, b in zip(params, twin, strict=True):
+        assert torch.equal(a, b)
+
+
+def test_a_foreach_state_dict_continues_on_the_fused_step():
+    torch.manual_seed(8)
+    thetas = [torch.randn(s, dtype=torch.float64) for s in SHAPES]
+    grads = _gradients(6, torch.float64, skip=())
+    results = []
+    for second in (False, True):
+        params = [torch.nn.Parameter(t.clone()) for t in thetas]
+        opt = ADAPG(params, lr=0.01, omega=0.7, fused=False)
+        for i, step in enumerate(grads):
+            if i == 3:
+                state = opt.state_dict()
+                opt = ADAPG(params, fused=second)
+                opt.load_state_dict(state)
+            for p, g in zip(params, step, strict=True):
+                p.grad = g
+            opt.step()
+        results.append(params)
+    for a, b in zip(*results, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-14)
+
+
+def test_auto_fuses_only_large_buckets_and_the_default_never_compiles(monkeypatch):
+    calls = []
+
+    def record(*args):
+        calls.append(sum(p.numel() for p in args[0]))
+        adapg._fused_update(*args)
+
+    monkeypatch.setattr(adapg, "_compiled_update", lambda layout: record)
+    small = torch.nn.Parameter(torch.zeros(adapg.FUSED_MIN_NUMEL - 1))
+    large = torch.nn.Parameter(torch.zeros(adapg.FUSED_MIN_NUMEL))
+    for p in (small, large):
+        p.grad = torch.ones_like(p)
+        ADAPG([p], fused=None).step()
+        ADAPG([p]).step()
+    assert calls == [adapg.FUSED_MIN_NUMEL]
+
+
+def test_falls_back_to_foreach_when_torch_compile_fails(monkeypatch):
+    def broken(*args):
+        raise torch._dynamo.exc.BackendCompilerFailed(broken, RuntimeError("no compiler"), None)
+
+    monkeypatch.setattr(adapg, "_compiled_update", lambda layout: broken)
+    monkeypatch.setattr(adapg, "_compile_failed", False)
+    p, q = (torch.nn.Parameter(torch.ones(adapg.FUSED_MIN_NUMEL)) for _ in range(2))
+    p.grad, q.grad = torch.ones_like(p), torch.ones_like(q)
+    with pytest.warns(RuntimeWarning, match="no compiler"):
+        ADAPG([p], lr=0.1, fused=None).step()
+    ADAPG([q], lr=0.1, fused=False).step()
+    assert torch.equal(p, q)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ADAPG([p], lr=0.1, fused=None).step()  # once failed, foreach without asking again
+    with pytest.raises(torch._dynamo.exc.BackendCompilerFailed):
+        ADAPG([p], lr=0.1, fused=True).step()

@@ -23,18 +23,71 @@ Stated assumptions (the study's formula leaves these open):
 * h_prev starts at θ₀, so the first step is θ₁ = θ₀ + omega·(h₁ − θ₀).
 
 ``lr`` is read from the param group at every step, so learning-rate schedulers work.
+
+Each step runs, per (device, dtype, step count) bucket of a param group, either torch's foreach ops
+or one ``torch.compile``'d kernel that reads θ, g, m, v, h_prev once and writes θ, m, v, h_prev
+once: about 1.1–1.4× a fused AdamW step on one CPU thread where foreach takes 3–4×
+(benchmarks/bench_optimizers.py). ``fused=False`` (the default) never compiles, so a result does
+not depend on whether a machine can build the kernel, and the committed result stores rerun to the
+same bytes; ``fused=True`` always compiles; ``fused=None`` compiles buckets of at least
+``FUSED_MIN_NUMEL`` elements on CPU and CUDA, where the compile (seconds, once per bucket layout and
+process) pays for itself, and falls back to foreach, with one warning, where torch.compile cannot
+build the kernel. The two paths agree to float rounding (not bit for bit) and keep the same
+state (``step``, ``exp_avg``, ``exp_avg_sq``, ``h_prev`` per
+parameter), so a state dict saved from either loads into the other.
 """
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Callable, Iterable
+import types
+import warnings
+from collections.abc import Callable, Hashable, Iterable
 from typing import Any
 
 import torch
 from torch import Tensor
 
 OMEGA_RANGE = (0.0, 1.5)
+FUSED_MIN_NUMEL = 1 << 18  # the study's 0.55 M actor and 0.28 M double-Q critics; not the small reach networks
+FUSED_DEVICES = ("cpu", "cuda")
+_compile_failed = False
+
+
+def _fused_update(
+    params: list[Tensor],
+    grads: list[Tensor],
+    steps: list[Tensor],
+    ms: list[Tensor],
+    vs: list[Tensor],
+    hs: list[Tensor],
+    scalars: Tensor,
+) -> None:
+    """One step of a bucket, per tensor, for torch.compile to fuse; ``scalars`` as ``_step_fused`` packs them."""
+    lr, one_minus_beta1, beta2, one_minus_beta2, lam, omega, one_minus_omega, eps, decay, inv_bc1, inv_bc2_sqrt = (
+        scalars.unbind()
+    )
+    for p, g, step, m, v, h_prev in zip(params, grads, steps, ms, vs, hs, strict=True):
+        step.add_(1.0)
+        m.lerp_(g, one_minus_beta1)
+        v.mul_(beta2).addcmul_(g, g, value=one_minus_beta2)
+        h = p * decay - lr * g.lerp(m * inv_bc1, lam) / (v.sqrt() * inv_bc2_sqrt + eps)
+        p.copy_(omega * h + one_minus_omega * h_prev)
+        h_prev.copy_(h)
+
+
+@functools.cache
+def _compiled_update(layout: Hashable) -> Callable[..., None]:
+    """``_fused_update`` compiled for one bucket layout. Dynamo allows a code object 8 compiles and
+    then raises; each layout gets its own copy of the code, so any number of networks can share a process."""
+    update = types.FunctionType(_fused_update.__code__.replace(), _fused_update.__globals__)
+    return torch.compile(update, fullgraph=True, dynamic=False, options={"size_asserts": False})
+
+
+def _layout(params: list[Tensor]) -> Hashable:
+    """What tells buckets apart in practice; a bucket differing only in strides recompiles the same copy."""
+    return params[0].device, params[0].dtype, tuple(p.shape for p in params)
 
 
 class ADAPG(torch.optim.Optimizer):
@@ -50,6 +103,8 @@ class ADAPG(torch.optim.Optimizer):
         eps: float = 1e-11,
         weight_decay: float = 0.0,
         bias_correction: bool = False,
+        *,
+        fused: bool | None = False,
     ) -> None:
         if not lr >= 0.0:
             raise ValueError(f"ADAPG: lr must be >= 0, got {lr}")
@@ -73,6 +128,7 @@ class ADAPG(torch.optim.Optimizer):
             bias_correction=bias_correction,
         )
         super().__init__(params, defaults)
+        self.fused = fused  # an implementation choice, not a hyperparameter: kept out of the state dict
         self._work: dict[Tensor, tuple[Tensor, Tensor]] = {}
 
     @torch.no_grad()
@@ -82,7 +138,7 @@ class ADAPG(torch.optim.Optimizer):
             with torch.enable_grad():
                 loss = closure()
         for group in self.param_groups:
-            # One foreach call per (device, dtype, step count); tensors of a group normally share all three.
+            # One bucket per (device, dtype, step count this step); tensors of a group normally share all three.
             buckets: dict[tuple[torch.device, torch.dtype, int], list[Tensor]] = {}
             for p in group["params"]:
                 if p.grad is None:
@@ -95,11 +151,64 @@ class ADAPG(torch.optim.Optimizer):
                     state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                     state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                     state["h_prev"] = p.detach().clone(memory_format=torch.preserve_format)
-                state["step"] += 1
-                buckets.setdefault((p.device, p.dtype, int(state["step"])), []).append(p)
-            for (_, _, step), params in buckets.items():
-                self._step_bucket(group, params, step)
+                buckets.setdefault((p.device, p.dtype, int(state["step"].item()) + 1), []).append(p)
+            for (device, _, step), params in buckets.items():
+                if self._use_fused(device, params):
+                    self._step_fused(group, params, step)
+                else:
+                    self._step_bucket(group, params, step)
         return loss
+
+    def _use_fused(self, device: torch.device, params: list[Tensor]) -> bool:
+        if self.fused is not None:
+            return self.fused
+        return (
+            not _compile_failed and device.type in FUSED_DEVICES and sum(p.numel() for p in params) >= FUSED_MIN_NUMEL
+        )
+
+    def _step_fused(self, group: dict[str, Any], params: list[Tensor], step: int) -> None:
+        global _compile_failed
+        lr = float(group["lr"])
+        beta1, beta2 = group["betas"]
+        omega = group["omega"]
+        inv_bc1, inv_bc2_sqrt = 1.0, 1.0
+        if group["bias_correction"]:
+            inv_bc1, inv_bc2_sqrt = 1.0 / (1.0 - beta1**step), 1.0 / math.sqrt(1.0 - beta2**step)
+        scalars = torch.tensor(
+            [
+                lr,
+                1.0 - beta1,
+                beta2,
+                1.0 - beta2,
+                group["lam"],
+                omega,
+                1.0 - omega,
+                group["eps"],
+                1.0 - lr * group["weight_decay"],
+                inv_bc1,
+                inv_bc2_sqrt,
+            ],
+            dtype=torch.promote_types(params[0].dtype, torch.float32),  # the precision foreach ops use
+            device=params[0].device,
+        )
+        states = [self.state[p] for p in params]
+        tensors = (
+            params,
+            [p.grad for p in params],
+            [s["step"] for s in states],
+            [s["exp_avg"] for s in states],
+            [s["exp_avg_sq"] for s in states],
+            [s["h_prev"] for s in states],
+        )
+        try:
+            _compiled_update(_layout(params))(*tensors, scalars)
+        except torch._dynamo.exc.BackendCompilerFailed as error:
+            if self.fused:
+                raise
+            _compile_failed = True
+            reason = f"{type(error.inner_exception).__name__}: {error.inner_exception}".splitlines()[0]
+            warnings.warn(f"ADAPG: torch.compile failed ({reason}); using foreach ops", RuntimeWarning, stacklevel=3)
+            self._step_bucket(group, params, step)
 
     def _scratch(self, params: list[Tensor]) -> tuple[list[Tensor], list[Tensor]]:
         """Two work tensors per parameter, kept between steps: fresh allocations cost more than the math."""
@@ -120,6 +229,8 @@ class ADAPG(torch.optim.Optimizer):
         weight_decay = group["weight_decay"]
         grads = [p.grad for p in params if p.grad is not None]
         states = [self.state[p] for p in params]
+        for s in states:
+            s["step"] += 1
         ms = [s["exp_avg"] for s in states]
         vs = [s["exp_avg_sq"] for s in states]
         hs = [s["h_prev"] for s in states]

@@ -183,7 +183,10 @@ PRETRAIN_CAN = {**PRETRAIN_512, "n_updates": 30_000}
 PRETRAIN_SQUARE = {
     **PRETRAIN_512,
     "n_updates": 40_000,
-    "mlp_dims": (1024, 1024, 1024), "time_dim": 32, "cond_mlp_dims": (512, 64)}
+    "mlp_dims": (1024, 1024, 1024),
+    "time_dim": 32,
+    "cond_mlp_dims": (512, 64),
+}
 
 
 def _spec(task: str, description: str, pretrain: dict[str, Any]) -> TaskSpec:

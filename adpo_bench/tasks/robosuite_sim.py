@@ -261,6 +261,11 @@ def set_sim_state(env: Any, state: dict[str, Any]) -> None:
     arm = _arm_controller(env)
     for key in CONTROLLER_REFERENCES:
         setattr(arm, key, np.array(state["controller"][key], dtype=np.float64))
+    # a controller caches the robot's pose, Jacobian and mass matrix until a step marks them stale: a
+    # fresh env's cache is its reset pose, so mark it stale for the next step to read the restored sim
+    for controller in env.robots[0].composite_controller.part_controllers.values():
+        if hasattr(controller, "new_update"):
+            controller.new_update = True
 
 
 def seed_env(env: Any, seed: int) -> None:

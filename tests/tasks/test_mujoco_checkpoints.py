@@ -7,35 +7,19 @@ import math
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
-import torch
 
 from adpo_bench import registry
 from adpo_bench.checkpoints.io import CheckpointError, load_checkpoint
-from adpo_bench.fileio import file_sha256
 from adpo_bench.harness.evaluate import evaluate_checkpoint
 from adpo_bench.tasks.mujoco import TASKS
+
+from ..helpers import assert_shipped_checkpoint_acts, evaluate_as_the_cli_does
 
 
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_shipped_checkpoint_matches_its_hash_and_acts_in_its_task(name: str):
-    task = registry.tasks.get(name)
-    spec = registry.checkpoints.get(task.default_checkpoint)
-    assert spec.task == name and spec.path.exists()
-    assert file_sha256(spec.path) == spec.sha256
-    policy, norm = load_checkpoint(spec, task)
-    env = task.make_env(2, 0, norm)
-    obs, _ = env.reset(seed=0)
-    torch.manual_seed(0)
-    with torch.no_grad():
-        for _ in range(5):
-            actions, _ = policy.sample(torch.from_numpy(obs), deterministic=True)
-            assert actions.shape == (2, task.act_steps, task.act_dim)
-            assert torch.all(actions.abs() <= 1.0)
-            obs, reward, _, _, _ = env.step(actions.numpy())
-            assert obs.shape == (2, task.obs_dim) and np.all(np.isfinite(reward))
-    env.close()
+    assert_shipped_checkpoint_acts(name, chunks=5)
 
 
 def test_a_checkpoint_for_another_task_is_refused():
@@ -71,12 +55,7 @@ def test_the_readmes_pretrained_return_over_20_episodes(name: str):
     # the README's command, in process with its one torch thread; on the box the README was measured on
     # it reproduces the figures to 0.1
     mean, std = readme_pretrained_return(name)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        result = evaluate_checkpoint(f"{name}-medium-bc", episodes=README_EPISODES)
-    finally:
-        torch.set_num_threads(threads)
+    result = evaluate_as_the_cli_does(f"{name}-medium-bc", README_EPISODES)
     assert result["episodes"] == README_EPISODES
     assert abs(result["return_mean"] - mean) <= std / math.sqrt(README_EPISODES), (result["return_mean"], mean)
     assert abs(result["return_std"] - std) <= 0.25 * std, (result["return_std"], std)

@@ -105,9 +105,7 @@ def test_state_restore_continues_exactly_in_another_env(task: str):
     first.close()
 
     second = RobomimicVectorEnv(task, 2, 99, identity(task), max_episode_steps=24)
-    second.reset()
-    second.step(chunks[0])
-    second.set_state(state)
+    second.set_state(state)  # never reset or stepped, as the envs of a resumed cell
     for chunk, want in zip(chunks[4:], expected, strict=True):
         got = second.step(chunk)
         for a, b in zip(got[:4], want[:4], strict=True):
