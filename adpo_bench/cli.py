@@ -314,6 +314,14 @@ def _made_dataset(dataset_id: str, root: str | None) -> dict[str, Any] | None:
     return manifest
 
 
+def cmd_data_fetch(args: argparse.Namespace) -> int:
+    from adpo_bench.datasets.minari_io import fetch_dataset
+
+    target = fetch_dataset(args.dataset_id, root=args.root)
+    print(f"{args.dataset_id}: in {target}")
+    return 0
+
+
 def cmd_data_list(args: argparse.Namespace) -> int:
     from adpo_bench.datasets import MAKERS
     from adpo_bench.datasets.minari_io import read_manifest
@@ -346,23 +354,36 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
         )
     overrides = {"n_updates": args.updates, "seed": args.seed}
     config = config_for(task, **{k: v for k, v in overrides.items() if v is not None})
-    output = Path(args.output or f"{args.task}-pretrained.safetensors")
-    command = " ".join(
-        [
-            "adpo-bench",
-            "pretrain",
-            args.task,
-            "--dataset",
-            dataset,
-            "--updates",
-            str(config.n_updates),
-            "--seed",
-            str(config.seed),
-        ]
-    )
+    if args.register is not None:
+        _check_registrable(args.register, args.output)
+    if args.register is not None:
+        from adpo_bench.checkpoints import local
+
+        output = local.staging_path(args.register)
+    else:
+        output = Path(args.output or f"{args.task}-pretrained.safetensors")
+    words = ["adpo-bench", "pretrain", args.task, "--dataset", dataset, "--updates", str(config.n_updates)]
+    words += ["--seed", str(config.seed)] + (["--register", args.register] if args.register else [])
+    command = " ".join(words)
     _, sha = pretrain(task, data, output, config, provenance={"command": command}, progress=not args.quiet)
     print(f"{output}: sha256 {sha}")
+    if args.register is not None:
+        spec = local.register(args.register, output, task=task.name, dataset=dataset, rebuild=command)
+        print(f"registered checkpoint {spec.name!r} for task {task.name!r}: {spec.path}")
     return 0
+
+
+def _check_registrable(name: str, output: str | None) -> None:
+    from adpo_bench import registry
+    from adpo_bench.names import check_name
+
+    check_name(name, "checkpoint name", "--register")
+    if output is not None:
+        raise CliError("--register keeps the file in the local checkpoint folder; leave out --output")
+    if name in registry.checkpoints and registry.checkpoints.distribution(name) != registry.LOCAL:
+        raise CliError(
+            f"checkpoint {name!r} is already registered by {registry.checkpoints.distribution(name)}; pick another name"
+        )
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -552,6 +573,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true")
     q.add_argument("--force", action="store_true", help="remake a data set that is already made")
     q.set_defaults(func=cmd_data_make)
+    q = data_sub.add_parser("fetch", help="download a data set from Minari's remote (needs the network)")
+    q.add_argument("dataset_id", help="e.g. D4RL/kitchen/mixed-v2, D4RL/pen/cloned-v2")
+    q.add_argument("--root", help="data root (default $ADPO_BENCH_DATA or ~/.cache/adpo_bench/datasets)")
+    q.set_defaults(func=cmd_data_fetch)
     q = data_sub.add_parser("list", help="data sets the project can make")
     q.add_argument("--root")
     q.set_defaults(func=cmd_data_list)
@@ -601,6 +626,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--updates", type=int, help="gradient updates (default: the task's)")
     p.add_argument("--seed", type=int)
     p.add_argument("--output", help="output .safetensors file")
+    p.add_argument(
+        "--register",
+        metavar="NAME",
+        help="keep the result as checkpoint NAME of this machine ($ADPO_BENCH_CHECKPOINTS), usable by suites",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1: batch 128 gains little from more)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_pretrain)

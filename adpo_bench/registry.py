@@ -17,7 +17,7 @@ from __future__ import annotations
 import difflib
 import importlib.metadata as metadata
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -29,6 +29,7 @@ T = TypeVar("T")
 DISABLE_AUTOLOAD_ENV = "ADPO_BENCH_DISABLE_PLUGIN_AUTOLOAD"
 OWN_DISTRIBUTION = "adpo-bench"
 IN_PROCESS = "<in-process>"
+LOCAL = "<local>"  # entries a user registered on this machine (checkpoints: adpo_bench.checkpoints.local)
 
 
 class RegistryError(LookupError):
@@ -57,10 +58,17 @@ def _autoload_enabled() -> bool:
 class Registry(Generic[T]):
     """Name → object registry backed by one entry-point group plus in-process registrations."""
 
-    def __init__(self, kind: str, group: str, validate: Callable[[str, Any], None] | None = None) -> None:
+    def __init__(
+        self,
+        kind: str,
+        group: str,
+        validate: Callable[[str, Any], None] | None = None,
+        local: Callable[[], Iterable[tuple[str, str, Callable[[], Any]]]] | None = None,
+    ) -> None:
         self.kind = kind
         self.group = group
         self._validate = validate
+        self._local = local
         self._entries: dict[str, _Entry] = {}
         self._conflicts: dict[str, list[str]] = {}
         self._scanned = False
@@ -76,6 +84,9 @@ class Registry(Generic[T]):
             if not autoload and _normalise(dist) != OWN_DISTRIBUTION:
                 continue
             self._add(_Entry(name=ep.name, distribution=dist, value=ep.value, loader=ep.load))
+        if self._local is not None:
+            for name, value, loader in self._local():
+                self._add(_Entry(name=name, distribution=LOCAL, value=value, loader=loader))
 
     def _add(self, entry: _Entry) -> None:
         existing = self._entries.get(entry.name)
@@ -192,7 +203,17 @@ def _require_callable(name: str, obj: Any) -> None:
 
 
 tasks: Registry[TaskSpec] = Registry("task", "adpo_bench.tasks", contracts.check_task)
-checkpoints: Registry[CheckpointSpec] = Registry("checkpoint", "adpo_bench.checkpoints", contracts.check_checkpoint)
+
+
+def _local_checkpoints() -> Iterable[tuple[str, str, Callable[[], Any]]]:
+    from adpo_bench.checkpoints import local
+
+    return local.entries()
+
+
+checkpoints: Registry[CheckpointSpec] = Registry(
+    "checkpoint", "adpo_bench.checkpoints", contracts.check_checkpoint, _local_checkpoints
+)
 algorithms: Registry[Any] = Registry("algorithm", "adpo_bench.algorithms", contracts.check_algorithm)
 optimizers: Registry[Any] = Registry("optimizer", "adpo_bench.optimizers", contracts.check_optimizer)
 executors: Registry[Any] = Registry("executor", "adpo_bench.executors", contracts.check_executor)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import importlib
 import os
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+# checkpoints a user registered on this machine stay out of the tests' registry
+os.environ["ADPO_BENCH_CHECKPOINTS"] = tempfile.mkdtemp(prefix="adpo-bench-checkpoints-")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -176,3 +177,13 @@ def evaluate_as_the_cli_does(checkpoint: str, episodes: int) -> dict[str, Any]:
         return evaluate_checkpoint(checkpoint, episodes=episodes)
     finally:
         torch.set_num_threads(threads)
+
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def readme_pretrained_success(task: str, table: str) -> float:
+    """The pre-trained success rate in a README checkpoint table (the row's last cell, ``**N %**``), as a fraction."""
+    row = re.search(rf"^\| {task} \|.*\| \*\*(\d+) %\*\* \|$", README.read_text(), re.MULTILINE)
+    assert row, f"README.md: no pre-trained success for {task} in its {table} checkpoint table"
+    return int(row[1]) / 100

@@ -8,6 +8,7 @@ import dataclasses
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,23 @@ from adpo_bench.harness.suite import BUDGET_DEFAULTS, builtin_suites, load_suite
 from adpo_bench.store.layout import PENDING, ResultStore
 
 
+@pytest.fixture
+def d4rl_checkpoints() -> Iterator[None]:
+    """Stand-ins for the checkpoints a user makes from the D4RL data (planning reads only their record)."""
+    from adpo_bench.tasks.d4rl import TASKS as D4RL
+
+    stand_in = registry.checkpoints.get("reach-medium-bc")
+    for task, spec in D4RL.items():
+        name = spec.default_checkpoint
+        assert name is not None
+        registry.checkpoints.register(name, dataclasses.replace(stand_in, name=name, task=task), override=True)
+    yield
+    for spec in D4RL.values():
+        registry.checkpoints.unregister(str(spec.default_checkpoint))
+
+
 @pytest.mark.parametrize("name", sorted(builtin_suites()))
-def test_builtin_suite_resolves(name: str):
+def test_builtin_suite_resolves(name: str, d4rl_checkpoints: None):
     suite = load_suite(name)
     cells = plan(suite)
     assert len(cells) == len(suite.tasks) * len(suite.algorithms) * len(suite.arms) * len(suite.seeds)

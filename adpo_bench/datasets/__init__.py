@@ -44,6 +44,15 @@ def _manipulation(task: str) -> Callable[..., dict[str, Any]]:
     return make
 
 
+def _fetch(task: str) -> Callable[..., dict[str, Any]]:
+    def make(*args: Any, **kwargs: Any) -> dict[str, Any]:
+        from adpo_bench.datasets.fetch_demos import make_expert_demonstrations
+
+        return make_expert_demonstrations(task, *args, **kwargs)
+
+    return make
+
+
 MAKERS: dict[str, DatasetMaker] = {
     "reach-medium": DatasetMaker(
         "reach-medium",
@@ -82,6 +91,16 @@ MAKERS: dict[str, DatasetMaker] = {
             f"200 demonstrations of the scripted {task} expert in robomimic's layout (needs [manipulation]; {minutes})",
         )
         for task, minutes in (("lift", "~5 min"), ("can", "~8 min"), ("square", "~10 min"))
+    },
+    **{
+        f"{task}-expert": DatasetMaker(
+            f"{task}-expert",
+            f"adpo_bench/{task}/expert-v0",
+            task,
+            _fetch(task),
+            f"400 successful episodes of the scripted {task} expert, Minari format (needs [robotics]; ~1 min)",
+        )
+        for task in ("fetch-push", "fetch-pick-and-place")
     },
 }
 

@@ -9,6 +9,7 @@ Minari's remote (``mujoco/hopper/medium-v0`` …) once downloaded.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import warnings
@@ -21,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from adpo_bench.fileio import atomic_write_json, file_sha256
+from adpo_bench.names import PathEscape, inside
 
 DATA_ENV = "ADPO_BENCH_DATA"
 MANIFEST = "adpo_bench.json"
@@ -87,7 +89,11 @@ def _minari_at(root: Path) -> Iterator[Any]:
 
 
 def dataset_dir(dataset_id: str, root: str | Path | None = None) -> Path:
-    return data_root(root) / dataset_id
+    """Where a data set lives: its id (``namespace/name-vN``) as a path that must stay inside the data root."""
+    try:
+        return inside(data_root(root), dataset_id)
+    except PathEscape as exc:
+        raise DatasetError(f"data set id {dataset_id!r} cannot name a folder: {exc}") from None
 
 
 def write_dataset(
@@ -124,7 +130,8 @@ def write_dataset(
     ]
     with _minari_at(base) as minari:
         if target.exists():
-            minari.delete_dataset(dataset_id)
+            with contextlib.redirect_stdout(io.StringIO()):  # it prints "Dataset … deleted!"
+                minari.delete_dataset(dataset_id)
         minari.create_dataset_from_buffers(
             dataset_id,
             buffers,
@@ -204,8 +211,41 @@ def load_transitions(
     return _flatten(episodes, {"manifest": manifest or {}, "dataset_id": dataset_id})
 
 
+def fetch_dataset(dataset_id: str, *, root: str | Path | None = None) -> Path:
+    """Download a data set from Minari's remote into the data root (needs ``minari[hf]`` and the network)."""
+    base = data_root(root)
+    target = dataset_dir(dataset_id, base)
+    with _minari_at(base) as minari:
+        try:
+            minari.download_dataset(dataset_id)
+        except ImportError as exc:
+            raise DatasetError(f"downloading {dataset_id!r} needs `pip install 'adpo-bench[hub]'` ({exc})") from None
+        except Exception as exc:  # offline, unknown id, or the hub's own error types
+            reason = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": ")
+            raise DatasetError(
+                f"data set {dataset_id!r} could not be fetched from Minari's remote ({reason}); it needs the "
+                "network (HF_HUB_OFFLINE unset)"
+            ) from None
+    return target
+
+
+def flat_observations(observations: Any) -> NDArray[np.float32]:
+    """An episode's observations as one array: a Box's as they are; a goal-conditioned dict's as its
+    ``observation`` entry followed by ``desired_goal`` when that is an array (Fetch's layout), its
+    dict of fixed per-task goals left out (Franka Kitchen's)."""
+    if not isinstance(observations, dict):
+        return np.asarray(observations, dtype=np.float32)
+    if "observation" not in observations:
+        raise DatasetError(f"dict observations without an 'observation' entry (keys: {sorted(observations)})")
+    parts = [np.asarray(observations["observation"], dtype=np.float32)]
+    goal = observations.get("desired_goal")
+    if goal is not None and not isinstance(goal, dict):
+        parts.append(np.asarray(goal, dtype=np.float32))
+    return np.concatenate(parts, axis=-1)
+
+
 def _flatten(episodes: Sequence[Any], metadata: dict[str, Any]) -> Transitions:
-    observations = [np.asarray(ep.observations, dtype=np.float32) for ep in episodes]
+    observations = [flat_observations(ep.observations) for ep in episodes]
     return Transitions(
         observations=np.concatenate([o[:-1] for o in observations]),
         next_observations=np.concatenate([o[1:] for o in observations]),

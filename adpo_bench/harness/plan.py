@@ -19,6 +19,7 @@ from adpo_bench.fileio import canonical_json
 from adpo_bench.harness.checks import check_algorithm_table, check_optimizer_builds, check_optimizer_table
 from adpo_bench.harness.suite import ARM_KEYS, Suite, SuiteError, check_references
 from adpo_bench.names import InvalidName, check_name
+from adpo_bench.specs import TaskSpec
 
 SCHEMA = 1
 TASK_TABLE_KEYS = {"checkpoint"}
@@ -162,6 +163,24 @@ def check_suite(suite: Suite) -> None:
             check_optimizer_table(optimizer, registry.optimizers.get(optimizer), hyperparameters, where)
 
 
+def missing_default_checkpoint(suite: Suite, task: TaskSpec) -> str:
+    """Why a task whose checkpoint its user makes (e.g. from downloaded data) cannot be planned yet, and how to."""
+    from adpo_bench.datasets import MAKERS
+
+    name = task.default_checkpoint
+    makers = [maker.name for maker in MAKERS.values() if maker.dataset_id == task.dataset]
+    if makers:
+        data = f"`adpo-bench data make {makers[0]}`, "
+    elif task.dataset:
+        data = f"`adpo-bench data fetch {task.dataset}` (needs the network), "
+    else:
+        data = ""
+    return (
+        f"{suite.where}: task {task.name!r} needs checkpoint {name!r}, which is not made on this machine: "
+        f"{data}then `adpo-bench pretrain {task.name} --register {name}`; or set tasks.{task.name}.checkpoint"
+    )
+
+
 def _cell(suite: Suite, algorithm: str, arm: str, task: str, seed: int, built: set[str]) -> Cell:
     settings = suite.resolved(algorithm, task, arm)
     algo_cls = registry.algorithms.get(algorithm)
@@ -169,6 +188,8 @@ def _cell(suite: Suite, algorithm: str, arm: str, task: str, seed: int, built: s
     checkpoint_name = settings["task"].get("checkpoint", task_spec.default_checkpoint)
     if checkpoint_name is None:
         raise SuiteError(f"{suite.where}: task {task!r} has no default checkpoint; set tasks.{task}.checkpoint")
+    if checkpoint_name == task_spec.default_checkpoint and checkpoint_name not in registry.checkpoints:
+        raise SuiteError(missing_default_checkpoint(suite, task_spec))
     checkpoint = registry.checkpoints.get(checkpoint_name)
     if checkpoint.task != task:
         raise SuiteError(f"checkpoint {checkpoint_name!r} was trained for task {checkpoint.task!r}, not {task!r}")

@@ -21,7 +21,7 @@ from adpo_bench.fileio import atomic_write_bytes, atomic_write_json
 from adpo_bench.names import PathEscape, inside
 from adpo_bench.report.collect import DIVERGED_RULE, FINAL_FRACTION, SuiteResults, collect
 from adpo_bench.report.plots import METRIC_LABELS, plot_sensitivity, plot_task
-from adpo_bench.report.study import TABLE2_OMEGA
+from adpo_bench.report.study import BEYOND_MARK, BEYOND_NOTE, TABLE2_OMEGA, beyond_study, task_label
 from adpo_bench.report.tables import (
     AGGREGATE_COLUMNS,
     RANKING_COLUMNS,
@@ -311,7 +311,7 @@ def render_markdown(
         header = ["task", *[column_name(a, arm) for a in algorithms]]
         rows = [
             [
-                task,
+                task_label(task),
                 *[
                     _verdict_text(c)
                     for a in algorithms
@@ -322,6 +322,8 @@ def render_markdown(
             for task in results.tasks
         ]
         parts += [_markdown_table(header, rows), ""]
+        if beyond_study(results.tasks):
+            parts += [f"{BEYOND_MARK} {BEYOND_NOTE}", ""]
         if arm == "adapg":
             parts += _study_section(results, study)
     parts += _diverged_section(results)

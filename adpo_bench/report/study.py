@@ -33,3 +33,15 @@ TABLE2_OMEGA: dict[tuple[str, str], float] = {
     (task, algo): omega for task, row in _TABLE2.items() for algo, omega in zip(ALGORITHMS, row, strict=True)
 }
 STUDY_LABEL = {"Y": "above", "--": "on par"}
+
+BEYOND_MARK = "†"
+BEYOND_NOTE = "beyond the study's six tasks (the study has no result to compare with)."
+
+
+def beyond_study(tasks: list[str] | tuple[str, ...]) -> bool:
+    return any(task not in TASKS for task in tasks)
+
+
+def task_label(task: str) -> str:
+    """A task's name in the verdict tables, marked when the study did not run it."""
+    return task if task in TASKS else f"{task} {BEYOND_MARK}"

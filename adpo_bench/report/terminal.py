@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from adpo_bench.report.collect import SuiteResults, collect
 from adpo_bench.report.plots import METRIC_LABELS
+from adpo_bench.report.study import BEYOND_MARK, BEYOND_NOTE, beyond_study, task_label
 from adpo_bench.report.tables import ordered_algorithms, verdicts
 from adpo_bench.store.layout import ResultStore
 
@@ -30,7 +31,7 @@ def verdict_table(results: SuiteResults) -> str:
                 v = cell.verdict
                 rows.append(
                     [
-                        task,
+                        task_label(task),
                         algorithm,
                         _mean(baseline),
                         _mean(candidate),
@@ -42,6 +43,8 @@ def verdict_table(results: SuiteResults) -> str:
         lines.append(f"{results.suite}: {arm} against {results.baseline} (final {metrics}, mean over seeds)")
         for row in [header, *rows]:
             lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip())
+    if beyond_study(results.tasks):
+        lines.append(f"  {BEYOND_MARK} {BEYOND_NOTE}")
     if results.missing:
         lines.append(f"  ({results.missing} planned cell(s) have no finished result yet and are left out)")
     return "\n".join(lines)

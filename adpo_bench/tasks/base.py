@@ -29,6 +29,17 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float32]
 
+# The DPPO reference's robomimic network and pre-training optimiser (lr 1e-4 cosine to 1e-5, batch 256),
+# which the manipulation tasks beyond the study use too; each task adds its number of updates.
+RESIDUAL_512_PRETRAIN: dict[str, Any] = {
+    "mlp_dims": (512, 512, 512),
+    "time_dim": 16,
+    "activation": "mish",
+    "lr": 1e-4,
+    "min_lr": 1e-5,
+    "batch_size": 256,
+}
+
 
 @dataclass(frozen=True)
 class Normalization:

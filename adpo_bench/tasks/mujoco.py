@@ -41,7 +41,18 @@ INTEGRATION_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
-    """One env seen through the data set's normalisation, stepped one action chunk at a time."""
+    """One env seen through the data set's normalisation, stepped one action chunk at a time.
+
+    Subclasses for tasks with a success notion override :meth:`start_episode`, :meth:`track` (called
+    with each env step's info) and :meth:`episode_success`; tasks whose env keeps state outside
+    MuJoCo's integration state (a goal, counters, model fields) override :meth:`extra_state` and
+    :meth:`restore_extra_state` (called before the physics is restored, so model fields set there take
+    effect), and set ``keeps_stale_kinematics`` when the env reads body or site positions between
+    steps: ``mj_step`` leaves them as computed before its integration, and a restored env must
+    see those values, not the fresh ones ``mj_forward`` would compute.
+    """
+
+    keeps_stale_kinematics = False
 
     def __init__(self, env: gym.Env, normalization: Normalization, act_steps: int):
         super().__init__(env)
@@ -55,6 +66,7 @@ class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[FloatArray, dict]:
         obs, info = self.env.reset(seed=seed, options=options)
+        self.start_episode()
         return self.normalization.normalize_obs(obs), info
 
     def raw_actions(self, chunk: NDArray[Any]) -> NDArray[np.float64]:
@@ -62,36 +74,92 @@ class ChunkedActionWrapper(gym.Wrapper):  # type: ignore[misc]
         actions = self.normalization.unnormalize_action(np.clip(np.asarray(chunk, dtype=np.float64), -1.0, 1.0))
         return np.clip(actions, self._low, self._high)  # type: ignore[no-any-return]
 
+    def start_episode(self) -> None:
+        """A new episode begins (after the env's reset)."""
+
+    def track(self, info: dict[str, Any]) -> None:
+        """One env step happened; ``info`` is the env's own."""
+
+    def episode_success(self, info: dict[str, Any]) -> bool | None:
+        """Whether the episode that just ended (``info``: its last step's) succeeded; None: no success notion."""
+        return None
+
+    def extra_state(self) -> dict[str, Any]:
+        return {}
+
+    def restore_extra_state(self, state: dict[str, Any]) -> None:
+        del state
+
     @property
     def simulator_state(self) -> dict[str, Any]:
-        """The simulator's full integration state, the time-limit counter and the reset RNG."""
-        base: Any = self.env.unwrapped  # a MujocoEnv: .model and .data
-        physics = np.empty(mujoco.mj_stateSize(base.model, INTEGRATION_STATE))
-        mujoco.mj_getState(base.model, base.data, physics, INTEGRATION_STATE)
-        return {
-            "physics": physics,
+        """The simulator's full integration state, the time-limit counter, the reset RNG and the task's extra state."""
+        base: Any = self.env.unwrapped  # a MuJoCo env: .model and .data
+        state = {
+            "physics": physics_state(base.model, base.data),
             "elapsed_steps": int(self.env.get_wrapper_attr("_elapsed_steps")),
             "rng": base.np_random.bit_generator.state,
+            **self.extra_state(),
         }
+        if self.keeps_stale_kinematics:
+            state["kinematics"] = {name: np.array(getattr(base.data, name)) for name in KINEMATICS}
+        return state
 
     @simulator_state.setter
     def simulator_state(self, state: dict[str, Any]) -> None:
         base: Any = self.env.unwrapped
-        mujoco.mj_setState(base.model, base.data, np.asarray(state["physics"], dtype=np.float64), INTEGRATION_STATE)
-        mujoco.mj_forward(base.model, base.data)
-        self.env.set_wrapper_attr("_elapsed_steps", state["elapsed_steps"])
+        self.restore_extra_state(state)  # model fields first: mj_forward below sees them
+        restore_physics(base.model, base.data, state["physics"])
+        for name, values in state.get("kinematics", {}).items():
+            getattr(base.data, name)[...] = values
+        self.env.set_wrapper_attr("_elapsed_steps", int(state["elapsed_steps"]))
         base.np_random.bit_generator.state = state["rng"]
 
     def step(self, chunk: NDArray[Any]) -> tuple[FloatArray, float, bool, bool, dict]:
         total = 0.0
         executed = 0
+        env_info: dict[str, Any] = {}
         for action in self.raw_actions(chunk):
-            obs, reward, terminated, truncated, _ = self.env.step(action)
+            obs, reward, terminated, truncated, env_info = self.env.step(action)
+            self.track(env_info)
             total += float(reward)
             executed += 1
             if terminated or truncated:
                 break
-        return self.normalization.normalize_obs(obs), total, bool(terminated), bool(truncated), {"env_steps": executed}
+        info: dict[str, Any] = {"env_steps": executed}
+        if terminated or truncated:
+            success = self.episode_success(env_info)
+            if success is not None:
+                info["success"] = success
+        return self.normalization.normalize_obs(obs), total, bool(terminated), bool(truncated), info
+
+
+# What mj_kinematics, mj_comPos and mj_comVel compute from the state (positions, frames, velocities).
+KINEMATICS = (
+    "xpos",
+    "xquat",
+    "xmat",
+    "xipos",
+    "ximat",
+    "geom_xpos",
+    "geom_xmat",
+    "site_xpos",
+    "site_xmat",
+    "subtree_com",
+    "cinert",
+    "cdof",
+    "cvel",
+)
+
+
+def physics_state(model: Any, data: Any) -> NDArray[np.float64]:
+    physics = np.empty(mujoco.mj_stateSize(model, INTEGRATION_STATE))
+    mujoco.mj_getState(model, data, physics, INTEGRATION_STATE)
+    return physics
+
+
+def restore_physics(model: Any, data: Any, physics: NDArray[Any]) -> None:
+    mujoco.mj_setState(model, data, np.asarray(physics, dtype=np.float64), INTEGRATION_STATE)
+    mujoco.mj_forward(model, data)
 
 
 def make_single_env(

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from adpo_bench.specs import TaskSpec
 from adpo_bench.tasks import robosuite_sim
-from adpo_bench.tasks.base import FloatArray, Normalization
+from adpo_bench.tasks.base import RESIDUAL_512_PRETRAIN, FloatArray, Normalization
 from adpo_bench.tasks.robosuite_sim import LAYOUTS, ManipulationLayout
 from adpo_bench.tasks.vector import GymChunkedVectorEnv, Vectorization
 
@@ -167,17 +167,10 @@ def robosuite_missing() -> str | None:
     return None
 
 
-# The reference's robomimic networks and pre-training optimiser (lr 1e-4 cosine to 1e-5, batch 256);
-# the numbers of updates are chosen so that the pre-trained policies leave room for fine-tuning (lift
-# is solved by behaviour cloning within a few thousand updates; see the README).
-PRETRAIN_512 = {
-    "mlp_dims": (512, 512, 512),
-    "time_dim": 16,
-    "activation": "mish",
-    "lr": 1e-4,
-    "min_lr": 1e-5,
-    "batch_size": 256,
-}
+# The reference's robomimic networks; the numbers of updates are chosen so that the pre-trained
+# policies leave room for fine-tuning (lift is solved by behaviour cloning within a few thousand
+# updates; see the README).
+PRETRAIN_512 = RESIDUAL_512_PRETRAIN
 PRETRAIN_LIFT = {**PRETRAIN_512, "n_updates": 1_000}
 PRETRAIN_CAN = {**PRETRAIN_512, "n_updates": 30_000}
 PRETRAIN_SQUARE = {

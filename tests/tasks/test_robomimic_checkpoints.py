@@ -3,28 +3,17 @@ pre-trained success rates the README states (50 episodes, slow; a few Lift episo
 
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
 import pytest
 
 from adpo_bench import registry
 from adpo_bench.harness.evaluate import evaluate_checkpoint
 from adpo_bench.tasks.robomimic import TASKS
 
-from ..helpers import assert_shipped_checkpoint_acts, evaluate_as_the_cli_does
+from ..helpers import assert_shipped_checkpoint_acts, evaluate_as_the_cli_does, readme_pretrained_success
 
 pytest.importorskip("robosuite")
 
-README = Path(__file__).resolve().parents[2] / "README.md"
 README_EPISODES = 50  # `adpo-bench evaluate <task>-mh-bc --episodes 50`
-
-
-def readme_pretrained_success(task: str) -> float:
-    """The pre-trained success rate in the README's manipulation checkpoint table, as a fraction."""
-    row = re.search(rf"^\| {task} \|.*\| \*\*(\d+) %\*\* \|$", README.read_text(), re.MULTILINE)
-    assert row, f"README.md: no pre-trained success for {task} in its manipulation checkpoint table"
-    return int(row[1]) / 100
 
 
 @pytest.mark.parametrize("name", sorted(TASKS))
@@ -45,4 +34,4 @@ def test_the_lift_checkpoint_succeeds_in_some_of_a_few_episodes():
 def test_the_readmes_pretrained_success_over_50_episodes(name: str):
     result = evaluate_as_the_cli_does(f"{name}-mh-bc", README_EPISODES)
     assert result["episodes"] == README_EPISODES
-    assert result["success_rate"] == pytest.approx(readme_pretrained_success(name), abs=0.021)
+    assert result["success_rate"] == pytest.approx(readme_pretrained_success(name, "manipulation"), abs=0.021)

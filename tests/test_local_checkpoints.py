@@ -1,0 +1,77 @@
+"""Checkpoints pre-trained on this machine: `adpo-bench pretrain TASK --register NAME`, read back by the
+registry from the local folder's manifest, usable by suites; and the plan error that names how to make
+a task's checkpoint when it does not ship."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from adpo_bench import registry
+from adpo_bench.checkpoints import local
+from adpo_bench.cli import main
+from adpo_bench.fileio import file_sha256
+from adpo_bench.harness.evaluate import evaluate_checkpoint
+from adpo_bench.harness.plan import plan
+from adpo_bench.harness.suite import SuiteError, load_suite
+
+from .helpers import write_suite
+
+
+@pytest.fixture
+def checkpoint_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    folder = tmp_path / "checkpoints"
+    monkeypatch.setenv(local.CHECKPOINTS_ENV, str(folder))
+    registry.checkpoints.refresh()
+    yield folder
+    monkeypatch.undo()
+    registry.checkpoints.refresh()
+
+
+def test_a_registered_pretraining_is_a_checkpoint_suites_can_use(checkpoint_folder: Path, tmp_path: Path, capsys):
+    assert main(["data", "make", "reach-medium", "--quiet"]) == 0
+    assert main(["pretrain", "reach", "--updates", "20", "--register", "my-reach", "--quiet"]) == 0
+    assert "registered checkpoint 'my-reach'" in capsys.readouterr().out
+    assert sorted(p.name for p in checkpoint_folder.iterdir()) == ["manifest.toml", "my-reach.safetensors"]
+    registry.checkpoints.refresh()
+    spec = registry.checkpoints.get("my-reach")
+    assert registry.checkpoints.distribution("my-reach") == registry.LOCAL
+    assert spec.task == "reach" and spec.sha256 == file_sha256(checkpoint_folder / "my-reach.safetensors")
+    assert "--register my-reach" in spec.rebuild
+    assert evaluate_checkpoint("my-reach", episodes=2)["episodes"] == 2
+    suite = write_suite(tmp_path, text=_with_checkpoint("my-reach"))
+    (cell,) = [c for c in plan(load_suite(str(suite))) if c.seed == 0 and c.arm == "adamw"]
+    assert cell.config["checkpoint"]["sha256"] == spec.sha256
+
+
+def _with_checkpoint(name: str) -> str:
+    from .helpers import TINY_SUITE
+
+    return TINY_SUITE + f'\n[tasks.reach]\ncheckpoint = "{name}"\n'
+
+
+def test_register_refuses_a_name_a_package_registers(checkpoint_folder: Path, capsys):
+    assert main(["pretrain", "reach", "--updates", "2", "--register", "reach-medium-bc", "--quiet"]) == 2
+    assert "already registered by adpo-bench" in capsys.readouterr().err
+    assert not checkpoint_folder.exists()
+
+
+def test_a_manifest_entry_pointing_outside_the_folder_is_refused(checkpoint_folder: Path):
+    checkpoint_folder.mkdir()
+    (checkpoint_folder / "manifest.toml").write_text(
+        '[sneaky]\ntask = "reach"\nfile = "../../elsewhere.safetensors"\nsha256 = "' + "0" * 64 + '"\n'
+        'dataset = "x"\nrebuild = "x"\n'
+    )
+    registry.checkpoints.refresh()
+    with pytest.raises(registry.RegistryError, match="outside|not a relative path"):
+        registry.checkpoints.get("sneaky")
+
+
+def test_extended_names_how_to_make_the_checkpoints_that_do_not_ship(checkpoint_folder: Path):
+    with pytest.raises(SuiteError) as caught:
+        plan(load_suite("extended"))
+    message = str(caught.value)
+    assert "kitchen-d4rl-bc" in message and "adpo-bench data fetch D4RL/kitchen/mixed-v2" in message
+    assert "adpo-bench pretrain kitchen --register kitchen-d4rl-bc" in message
