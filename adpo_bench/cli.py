@@ -355,10 +355,9 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     overrides = {"n_updates": args.updates, "seed": args.seed}
     config = config_for(task, **{k: v for k, v in overrides.items() if v is not None})
     if args.register is not None:
-        _check_registrable(args.register, args.output)
-    if args.register is not None:
         from adpo_bench.checkpoints import local
 
+        _check_registrable(args.register, args.output)
         output = local.staging_path(args.register)
     else:
         output = Path(args.output or f"{args.task}-pretrained.safetensors")

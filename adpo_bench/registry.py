@@ -69,6 +69,7 @@ class Registry(Generic[T]):
         self.group = group
         self._validate = validate
         self._local = local
+        self._local_problem: str | None = None
         self._entries: dict[str, _Entry] = {}
         self._conflicts: dict[str, list[str]] = {}
         self._scanned = False
@@ -85,7 +86,12 @@ class Registry(Generic[T]):
                 continue
             self._add(_Entry(name=ep.name, distribution=dist, value=ep.value, loader=ep.load))
         if self._local is not None:
-            for name, value, loader in self._local():
+            try:
+                local_entries = list(self._local())
+            except Exception as exc:  # an unreadable local manifest must not hide the packages' entries
+                self._local_problem = str(exc)
+                local_entries = []
+            for name, value, loader in local_entries:
                 self._add(_Entry(name=name, distribution=LOCAL, value=value, loader=loader))
 
     def _add(self, entry: _Entry) -> None:
@@ -99,7 +105,7 @@ class Registry(Generic[T]):
     def refresh(self) -> None:
         """Forget entry-point scans (keeps in-process registrations); for tests and notebooks."""
         kept = {n: e for n, e in self._entries.items() if e.distribution == IN_PROCESS}
-        self._entries, self._conflicts, self._scanned = {}, {}, False
+        self._entries, self._conflicts, self._scanned, self._local_problem = {}, {}, False, None
         self._scan()
         for name, entry in kept.items():
             self._entries[name] = entry
@@ -178,7 +184,8 @@ class Registry(Generic[T]):
         close = difflib.get_close_matches(name, known, n=3, cutoff=0.5)
         hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
         listing = ", ".join(known) if known else "none registered"
-        return f"unknown {self.kind} {name!r}{hint} (known: {listing})"
+        problem = f"; {self._local_problem}" if self._local_problem else ""
+        return f"unknown {self.kind} {name!r}{hint} (known: {listing}){problem}"
 
     def _load(self, entry: _Entry) -> None:
         entry.loaded = True

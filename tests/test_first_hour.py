@@ -56,6 +56,7 @@ def test_a_count_below_its_least_value_is_a_one_line_error(argv, message, tmp_pa
     [
         ("stable_baselines3", ["data", "make", "hopper-medium"], "behaviour"),
         ("robosuite", ["data", "make", "lift-mh"], "manipulation"),
+        ("gymnasium_robotics", ["data", "make", "fetch-push-expert"], "robotics"),
         ("ray", ["run", "--all", "--suite", "smoke", "--executor", "ray"], "ray"),
         ("submitit", ["run", "--all", "--suite", "smoke", "--executor", "slurm"], "slurm"),
     ],
@@ -67,11 +68,19 @@ def test_a_missing_extra_is_one_line_naming_its_pip_install(blocked, argv, extra
     assert f"pip install 'adpo-bench[{extra}]'" in _error_line(capsys)
 
 
-def test_a_manipulation_task_without_robosuite_is_listed_as_unavailable(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "robosuite", None)
+@pytest.mark.parametrize(
+    "blocked, task, extra",
+    [
+        ("robosuite", "lift", "manipulation"),
+        ("gymnasium_robotics", "fetch-push", "robotics"),
+        ("gymnasium_robotics", "pen", "robotics"),
+    ],
+)
+def test_a_task_without_its_extra_is_listed_as_unavailable(blocked, task, extra, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, blocked, None)
     assert main(["list", "tasks"]) == 0
-    lift = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("lift "))
-    assert "unavailable here" in lift and "adpo-bench[manipulation]" in lift
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith(f"{task} "))
+    assert "unavailable here" in line and f"adpo-bench[{extra}]" in line
 
 
 def _imports_torch(*argv: str) -> tuple[bool, str]:
@@ -155,5 +164,5 @@ def test_run_prints_the_verdict_table_at_the_end(tmp_path: Path, capsys):
     head = next(i for i, line in enumerate(out) if line.startswith("tiny: adapg against adamw"))
     assert out[head + 1].split()[:5] == ["task", "algorithm", "adamw", "adapg", "verdict"]
     row = out[head + 2].split()
-    assert row[:2] == ["reach", "dppo"] and "PoI" in out[head + 2] and "(1v1)" in out[head + 2]
+    assert row[:2] == ["reach†", "dppo"] and "PoI" in out[head + 2] and "(1v1)" in out[head + 2]
     assert out[-1].startswith("leaderboard: ") and out[-1].endswith("README.md")

@@ -75,3 +75,12 @@ def test_extended_names_how_to_make_the_checkpoints_that_do_not_ship(checkpoint_
     message = str(caught.value)
     assert "kitchen-d4rl-bc" in message and "adpo-bench data fetch D4RL/kitchen/mixed-v2" in message
     assert "adpo-bench pretrain kitchen --register kitchen-d4rl-bc" in message
+
+
+def test_an_unreadable_local_manifest_hides_nothing_a_package_registers(checkpoint_folder: Path):
+    checkpoint_folder.mkdir()
+    (checkpoint_folder / "manifest.toml").write_text("[broken\n")
+    registry.checkpoints.refresh()
+    assert registry.checkpoints.get("reach-medium-bc").task == "reach"
+    with pytest.raises(registry.RegistryError, match="not valid TOML"):
+        registry.checkpoints.get("mine")

@@ -44,4 +44,4 @@ def beyond_study(tasks: list[str] | tuple[str, ...]) -> bool:
 
 def task_label(task: str) -> str:
     """A task's name in the verdict tables, marked when the study did not run it."""
-    return task if task in TASKS else f"{task} {BEYOND_MARK}"
+    return task if task in TASKS else f"{task}{BEYOND_MARK}"

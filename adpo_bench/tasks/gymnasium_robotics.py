@@ -33,7 +33,7 @@ class RoboticsUnavailable(MissingExtra):
 
 def import_robotics() -> Any:
     """gymnasium_robotics (importing it registers its envs), without the notice it prints."""
-    if "gymnasium_robotics" in sys.modules:
+    if sys.modules.get("gymnasium_robotics") is not None:
         return sys.modules["gymnasium_robotics"]
     try:
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
