@@ -75,6 +75,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         list_suites()
         return 0
     from adpo_bench import registry
+    from adpo_bench.report.study import TASKS as STUDY_TASKS
 
     kinds = [args.kind] if args.kind else list(registry.ALL)
     for kind in kinds:
@@ -87,6 +88,7 @@ def cmd_list(args: argparse.Namespace) -> int:
             if kind == "tasks" and not note:
                 missing = reg.get(name).missing()
                 note = f"  [unavailable here: {missing}]" if missing else ""
+                note += "" if name in STUDY_TASKS else "  [beyond the study]"
             print(f"  {name:<24} ({origin}){note}")
     if not args.kind:
         list_suites()

@@ -81,6 +81,7 @@ def test_a_task_without_its_extra_is_listed_as_unavailable(blocked, task, extra,
     assert main(["list", "tasks"]) == 0
     line = next(line for line in capsys.readouterr().out.splitlines() if line.strip().startswith(f"{task} "))
     assert "unavailable here" in line and f"adpo-bench[{extra}]" in line
+    assert ("beyond the study" in line) == (task != "lift")
 
 
 def _imports_torch(*argv: str) -> tuple[bool, str]:
