@@ -367,10 +367,12 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     words += ["--seed", str(config.seed)] + (["--register", args.register] if args.register else [])
     command = " ".join(words)
     _, sha = pretrain(task, data, output, config, provenance={"command": command}, progress=not args.quiet)
-    print(f"{output}: sha256 {sha}")
     if args.register is not None:
         spec = local.register(args.register, output, task=task.name, dataset=dataset, rebuild=command)
-        print(f"registered checkpoint {spec.name!r} for task {task.name!r}: {spec.path}")
+        output = spec.path
+    print(f"{output}: sha256 {sha}")
+    if args.register is not None:
+        print(f"registered checkpoint {args.register!r} for task {task.name!r}")
     return 0
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,7 +21,6 @@ from adpo_bench.names import PathEscape, inside
 from adpo_bench.specs import CheckpointSpec
 
 CHECKPOINTS_ENV = "ADPO_BENCH_CHECKPOINTS"
-DISTRIBUTION = "<local>"
 KEYS = ("task", "file", "sha256", "dataset", "rebuild")
 
 
@@ -83,25 +81,19 @@ def staging_path(name: str) -> Path:
     return inside(folder(), f"{name}.{os.getpid()}.staging").with_suffix(".safetensors")
 
 
-def register(name: str, source: Path, *, task: str, dataset: str, rebuild: str) -> CheckpointSpec:
-    """Move ``source`` (a file :func:`staging_path` named) into the folder as ``<name>.safetensors`` and
-    record it in the manifest; any other ``source`` is copied."""
+def register(name: str, staged: Path, *, task: str, dataset: str, rebuild: str) -> CheckpointSpec:
+    """Move ``staged`` (the file :func:`staging_path` named) into the folder as ``<name>.safetensors`` and
+    record it in the manifest."""
     target = inside(folder(), f"{name}.safetensors")
     entries_now = read_manifest()
     entries_now[name] = {
         "task": task,
         "file": target.name,
-        "sha256": file_sha256(source),
+        "sha256": file_sha256(staged),
         "dataset": dataset,
         "rebuild": rebuild,
     }
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if source.resolve() == staging_path(name).resolve():
-        os.replace(source, target)
-    elif source.resolve() != target.resolve():
-        tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-        shutil.copyfile(source, tmp)
-        os.replace(tmp, target)
+    os.replace(staged, target)
     lines = ["# Checkpoints pre-trained on this machine (adpo-bench pretrain --register); read by the registry.", ""]
     for entry_name in sorted(entries_now):
         lines.append(f"[{entry_name}]")

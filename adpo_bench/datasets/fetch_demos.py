@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from adpo_bench.datasets.fetch_experts import EXPERTS
+from adpo_bench.datasets.fetch_experts import EXPERTS, rollout_episode
 from adpo_bench.datasets.minari_io import Episode, write_dataset
 from adpo_bench.tasks import fetch
 
@@ -31,24 +31,14 @@ def dataset_id(task: str) -> str:
 
 
 def attempt(task: str, env: gym.Env, index: int, seed: int) -> Episode | None:
-    expert = EXPERTS[task](np.random.default_rng((seed, index)))
-    raw, _ = env.reset(seed=seed + index)
-    observations = [fetch.flatten_observation(raw)]
-    actions, rewards = [], []
-    info: dict[str, Any] = {}
-    for _ in range(fetch.EPISODE_STEPS):
-        action = expert.act(observations[-1]).astype(np.float32)
-        raw, reward, _, _, info = env.step(action)
-        observations.append(fetch.flatten_observation(raw))
-        actions.append(action)
-        rewards.append(float(reward))
-    if not info["is_success"]:
+    episode = rollout_episode(env, EXPERTS[task](np.random.default_rng((seed, index))), seed + index)
+    if not episode.success:
         return None
-    steps = len(actions)
+    steps = len(episode.actions)
     return Episode(
-        observations=np.asarray(observations, dtype=np.float32),
-        actions=np.asarray(actions, dtype=np.float32),
-        rewards=np.asarray(rewards, dtype=np.float64),
+        observations=np.asarray(episode.observations, dtype=np.float32),
+        actions=np.asarray(episode.actions, dtype=np.float32),
+        rewards=np.asarray(episode.rewards, dtype=np.float64),
         terminations=np.zeros(steps, dtype=bool),
         truncations=np.arange(steps) == steps - 1,
         seed=seed + index,

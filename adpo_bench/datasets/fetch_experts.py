@@ -165,17 +165,37 @@ class PickAndPlaceExpert(FetchExpert):
 EXPERTS: dict[str, type[FetchExpert]] = {"fetch-push": PushExpert, "fetch-pick-and-place": PickAndPlaceExpert}
 
 
+@dataclass
+class ExpertEpisode:
+    observations: list[NDArray[np.float64]]  # raw, flattened: T + 1 of them
+    actions: list[NDArray[np.float32]]
+    rewards: list[float]
+    success: bool  # the env's is_success at the last step
+
+
+def rollout_episode(env: Any, expert: FetchExpert, env_seed: int) -> ExpertEpisode:
+    """One whole episode of ``expert`` (already reset for it) in the raw env, reset with ``env_seed``."""
+    raw, _ = env.reset(seed=env_seed)
+    episode = ExpertEpisode([fetch.flatten_observation(raw)], [], [], False)
+    info: dict[str, Any] = {}
+    for _ in range(fetch.EPISODE_STEPS):
+        action = expert.act(episode.observations[-1]).astype(np.float32)
+        raw, reward, _, _, info = env.step(action)
+        episode.observations.append(fetch.flatten_observation(raw))
+        episode.actions.append(action)
+        episode.rewards.append(float(reward))
+    episode.success = bool(info["is_success"])
+    return episode
+
+
 def expert_success(task: str, *, episodes: int = 50, seed: int = 0) -> dict[str, Any]:
-    """Run the task's expert for ``episodes`` episodes in the raw env; its success rate and mean length."""
+    """Run the task's expert for ``episodes`` episodes in the raw env (episode ``i`` reset with seed
+    ``seed + i``, the operators drawn from one generator seeded ``seed``); its success rate."""
     env = fetch.make_raw_env(task)
     expert = EXPERTS[task](np.random.default_rng(seed))
     successes = []
     for episode in range(episodes):
-        raw, _ = env.reset(seed=seed + episode)
         expert.reset()
-        info: dict[str, Any] = {}
-        for _ in range(fetch.EPISODE_STEPS):
-            raw, _, _, _, info = env.step(expert.act(fetch.flatten_observation(raw)).astype(np.float32))
-        successes.append(bool(info["is_success"]))
+        successes.append(rollout_episode(env, expert, seed + episode).success)
     env.close()
     return {"task": task, "episodes": episodes, "success_rate": float(np.mean(successes))}

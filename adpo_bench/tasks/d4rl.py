@@ -31,9 +31,9 @@ import numpy as np
 from adpo_bench.specs import TaskSpec
 from adpo_bench.tasks.base import RESIDUAL_512_PRETRAIN, Normalization
 from adpo_bench.tasks.gymnasium_robotics import (
+    RoboticsVectorEnv,
     SelectObservation,
     make_robotics_env,
-    make_vector_env,
     robotics_missing,
 )
 from adpo_bench.tasks.mujoco import ChunkedActionWrapper
@@ -161,7 +161,9 @@ def _spec(task: str, description: str) -> TaskSpec:
         act_dim=spec.act_dim,
         act_steps=ACT_STEPS,
         max_episode_steps=spec.episode_steps,
-        make_env=partial(make_vector_env, task, _factory(task), ACT_STEPS, D4RL_TASKS[task].episode_steps),
+        make_env=partial(
+            RoboticsVectorEnv, task, _factory(task), act_steps=ACT_STEPS, max_episode_steps=spec.episode_steps
+        ),
         gamma=0.99,
         score_min=spec.score_min,
         score_max=spec.score_max,

@@ -27,9 +27,9 @@ from numpy.typing import NDArray
 from adpo_bench.specs import TaskSpec
 from adpo_bench.tasks.base import RESIDUAL_512_PRETRAIN, Normalization
 from adpo_bench.tasks.gymnasium_robotics import (
+    RoboticsVectorEnv,
     SelectObservation,
     make_robotics_env,
-    make_vector_env,
     robotics_missing,
 )
 from adpo_bench.tasks.mujoco import ChunkedActionWrapper
@@ -103,7 +103,13 @@ def _spec(task: str, description: str, n_updates: int) -> TaskSpec:
         act_dim=ACT_DIM,
         act_steps=ACT_STEPS,
         max_episode_steps=EPISODE_STEPS,
-        make_env=partial(make_vector_env, task, partial(FetchChunkedEnv, task), ACT_STEPS, EPISODE_STEPS),
+        make_env=partial(
+            RoboticsVectorEnv,
+            task,
+            partial(FetchChunkedEnv, task),
+            act_steps=ACT_STEPS,
+            max_episode_steps=EPISODE_STEPS,
+        ),
         gamma=0.99,
         has_success=True,
         default_checkpoint=f"{task}-expert-bc",

@@ -70,15 +70,16 @@ class SelectObservation(gym.ObservationWrapper):  # type: ignore[misc]
 
 
 class RoboticsVectorEnv(GymChunkedVectorEnv):
-    """``n_envs`` copies of one task's chunked env; env ``i`` is seeded ``seed + i``."""
+    """``n_envs`` copies of one task's chunked env; env ``i`` is seeded ``seed + i``. A task's ``make_env`` is
+    this class with ``task``, ``factory``, ``act_steps`` and ``max_episode_steps`` bound (``functools.partial``)."""
 
     def __init__(
         self,
         task: str,
         factory: Callable[[Normalization, int], gym.Env],
         n_envs: int,
-        seed: int | None,
-        normalization: Normalization | None,
+        seed: int | None = None,
+        normalization: Normalization | None = None,
         *,
         act_steps: int,
         max_episode_steps: int,
@@ -100,27 +101,3 @@ class RoboticsVectorEnv(GymChunkedVectorEnv):
             vectorization=vectorization,
         )
         self.task = task
-
-
-def make_vector_env(
-    task: str,
-    factory: Callable[[Normalization, int], gym.Env],
-    act_steps: int,
-    max_episode_steps: int,
-    n_envs: int,
-    seed: int | None = None,
-    normalization: Normalization | None = None,
-    *,
-    vectorization: Vectorization = "sync",
-) -> RoboticsVectorEnv:
-    """A task's ``make_env`` with its first four arguments bound (``functools.partial``)."""
-    return RoboticsVectorEnv(
-        task,
-        factory,
-        n_envs,
-        seed,
-        normalization,
-        act_steps=act_steps,
-        max_episode_steps=max_episode_steps,
-        vectorization=vectorization,
-    )
