@@ -527,7 +527,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", nargs="+", type=int, help="only these seeds")
     p.add_argument("--results", help=f"result store (default ${RESULTS_ENV} or ./results)")
     p.add_argument("--workers", type=int, help="cells run at once (default: the suite's execution.workers, else 1)")
-    p.add_argument("--threads", type=int, help="torch threads per cell (default 1)")
+    p.add_argument(
+        "--threads", type=int, help="torch threads per cell (default: the available cores ÷ --workers, at least 1)"
+    )
     p.add_argument("--executor", default="local", help="executor plugin (local, slurm, ray, …)")
     p.add_argument("--executor-option", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--rerun-failed", action="store_true", help="run failed cells again")

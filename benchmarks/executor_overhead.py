@@ -98,6 +98,7 @@ def main() -> None:
     parser.add_argument("--cells", type=int, default=10, help="smoke cells for the throughput runs (default 10)")
     parser.add_argument("--start-cells", type=int, default=3, help="one-iteration cells per executor (default 3)")
     parser.add_argument("--skip-throughput", action="store_true")
+    parser.add_argument("--skip-start-cost", action="store_true")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     torch.set_num_threads(1)
@@ -133,7 +134,7 @@ def main() -> None:
             return executor
 
         makers["ray (local instance)"] = ray_executor
-    for i, (label, make) in enumerate(makers.items()):
+    for i, (label, make) in enumerate([] if args.skip_start_cost else makers.items()):
         entry = start_cost(args.output, f"e{i}", make, args.start_cells)
         entry["executor"] = label
         result["start_cost"].append(entry)

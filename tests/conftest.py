@@ -21,6 +21,13 @@ torch.set_num_threads(1)
 
 
 @pytest.fixture(autouse=True)
+def _one_core(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Cells started without --threads get one thread, as the tests' tiny batches run fastest that way
+    (tests/test_cpus.py checks the real count)."""
+    monkeypatch.setattr("adpo_bench.cpus.available_cores", lambda: 1)
+
+
+@pytest.fixture(autouse=True)
 def _isolated_data(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("ADPO_BENCH_DATA", str(tmp_path_factory.getbasetemp() / "datasets"))
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")

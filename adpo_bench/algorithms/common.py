@@ -16,12 +16,20 @@ class RunningRewardScaler:
     As the reference's ``RunningRewardScaler``, its own discount is 0.99 whatever the task's.
     """
 
-    def __init__(self, n_envs: int, gamma: float = 0.99, clip: float = 10.0, eps: float = 1e-8) -> None:
+    def __init__(
+        self,
+        n_envs: int,
+        gamma: float = 0.99,
+        clip: float = 10.0,
+        eps: float = 1e-8,
+        device: torch.device | None = None,
+    ) -> None:
         self.gamma, self.clip, self.eps = gamma, clip, eps
-        self.ret = torch.zeros(n_envs, dtype=torch.float64)
-        self.mean = torch.zeros((), dtype=torch.float64)
-        self.var = torch.ones((), dtype=torch.float64)
-        self.count = torch.tensor(1e-4, dtype=torch.float64)
+        self.device = device or torch.device("cpu")
+        self.ret = torch.zeros(n_envs, dtype=torch.float64, device=self.device)
+        self.mean = torch.zeros((), dtype=torch.float64, device=self.device)
+        self.var = torch.ones((), dtype=torch.float64, device=self.device)
+        self.count = torch.tensor(1e-4, dtype=torch.float64, device=self.device)
 
     def _update(self, batch: Tensor) -> None:
         b_mean, b_var, b_count = batch.mean(), batch.var(unbiased=False), batch.numel()
@@ -45,7 +53,9 @@ class RunningRewardScaler:
         return {"ret": self.ret, "mean": self.mean, "var": self.var, "count": self.count}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.ret, self.mean, self.var, self.count = state["ret"], state["mean"], state["var"], state["count"]
+        self.ret, self.mean, self.var, self.count = (
+            state[k].to(self.device) for k in ("ret", "mean", "var", "count")
+        )  # checkpoints are read onto the CPU
 
 
 def gae(

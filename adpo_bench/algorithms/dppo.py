@@ -77,7 +77,7 @@ class DPPO(Algorithm):
         self.networks = {"actor_ft": self.actor_ft, "critic": self.critic}
         self.actor_optimizer = self.optimizer("actor", self.actor_ft.parameters(), cfg.actor_lr)
         self.critic_optimizer = self.optimizer("critic", self.critic.parameters(), cfg.critic_lr)
-        self.reward_scaler = RunningRewardScaler(ctx.n_envs)
+        self.reward_scaler = RunningRewardScaler(ctx.n_envs, device=self.device)
         self.gamma = ctx.gamma
         k = cfg.ft_denoising_steps
         steps_from_final = torch.arange(k - 1, -1, -1, dtype=torch.float32)

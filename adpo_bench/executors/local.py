@@ -6,26 +6,30 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
-from adpo_bench.executors.base import BUSY_EXIT, Job, OnDone, Outcome, run_in_process
-
-# One torch thread per cell: at these batch sizes a second thread gains little, and when it has
-# to share a core with an env worker or another cell it slows the cell down many times over.
-DEFAULT_THREADS = 1
+from adpo_bench.cpus import threads_per_cell
+from adpo_bench.executors.base import BUSY_EXIT, Job, OnDone, Outcome, cell_execution, run_in_process
 
 
 class LocalExecutor:
-    """``workers == 1``: run cells one after another in this process; else one subprocess per cell."""
+    """``workers == 1``: run cells one after another in this process; else one subprocess per cell.
+
+    ``threads`` None gives each cell its share of the available cores (:func:`threads_per_cell`)."""
 
     def __init__(self, workers: int = 1, threads: int | None = None) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self.threads = int(threads or DEFAULT_THREADS)
+        self.threads = threads
+
+    def threads_for(self, job: Job) -> int:
+        if self.threads:
+            return self.threads
+        return threads_per_cell(self.workers, int(cell_execution(job.path).get("env_workers", 0)))
 
     def run(self, jobs: list[Job], on_done: OnDone) -> None:
         if self.workers == 1:
             for job in jobs:
-                on_done(job, run_in_process(job.path, self.threads))
+                on_done(job, run_in_process(job.path, self.threads_for(job)))
             return
         with ThreadPoolExecutor(max_workers=self.workers) as pool:
             futures = {pool.submit(self._subprocess, job): job for job in jobs}
@@ -33,7 +37,16 @@ class LocalExecutor:
                 on_done(futures[future], future.result())
 
     def _subprocess(self, job: Job) -> Outcome:
-        command = [sys.executable, "-m", "adpo_bench", "cell", "run", str(job.path), "--threads", str(self.threads)]
+        command = [
+            sys.executable,
+            "-m",
+            "adpo_bench",
+            "cell",
+            "run",
+            str(job.path),
+            "--threads",
+            str(self.threads_for(job)),
+        ]
         with open(job.path / "run.log", "ab") as log:
             result = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, check=False)
         if result.returncode == 0:

@@ -31,6 +31,7 @@ from tqdm.auto import tqdm
 from adpo_bench import registry
 from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, OptimizerFactory, build_config
 from adpo_bench.checkpoints.io import CheckpointError, load_checkpoint
+from adpo_bench.cpus import threads_per_cell
 from adpo_bench.fileio import CorruptFile, remove_stale_temporaries, sync_jsonl
 from adpo_bench.harness.plan import Cell
 from adpo_bench.harness.rollout import EnvPool, EpisodeStats
@@ -125,8 +126,8 @@ class CellRunner:
         self.cell, self.dir = cell, cell_dir
         config = cell.config
         self.budget = config["budget"]
-        if threads:
-            torch.set_num_threads(threads)
+        self.requested_threads = threads
+        self.threads = threads or threads_per_cell(1, int(cell.execution.get("env_workers", 0)))
         self.device = torch.device(cell.execution.get("device", "cpu"))
         self.task: TaskSpec = registry.tasks.get(cell.task)
         checkpoint = registry.checkpoints.get(config["checkpoint"]["name"])
@@ -188,6 +189,20 @@ class CellRunner:
             state["cuda"] = torch.cuda.get_rng_state(self.device)
         return state
 
+    def _pin_threads(self, state: dict[str, Any] | None) -> None:
+        """Run with the thread count the cell started with: it changes how matmuls split their sums,
+        so a resume with another count would not continue the curve to the bit."""
+        pinned = state.get("threads") if state is not None else None
+        if pinned and pinned != self.threads:
+            print(
+                f"adpo-bench: {self.cell.label}: resuming with the {pinned} torch thread(s) it started with, "
+                f"not {self.threads}, so that it continues exactly",
+                file=sys.stderr,
+                flush=True,
+            )
+            self.threads = int(pinned)
+        torch.set_num_threads(self.threads)
+
     def _save(self, progress: Progress, curve: list[dict[str, Any]], iterations: list[dict[str, Any]]) -> None:
         state = {
             "iteration": progress.iteration,
@@ -196,6 +211,7 @@ class CellRunner:
             "resumes": progress.resumes,
             "algorithm": self.algo.state_dict(),
             "rng": self._rng_state(),
+            "threads": self.threads,
             "envs": _to_torch(self.train_envs.state()),
         }
         self.dir.save_checkpoint(state, curve, iterations)
@@ -210,6 +226,7 @@ class CellRunner:
             print(f"adpo-bench: {message}", file=sys.stderr, flush=True)
 
         state = self.dir.load_checkpoint(say)
+        self._pin_threads(state)
         if state is not None:
             self.algo.load_state_dict(state["algorithm"])
             torch.set_rng_state(state["rng"]["torch"])
@@ -296,7 +313,11 @@ class CellRunner:
             bar.update(1)
             bar.set_postfix(ret=f"{curve[-1]['eval_return_mean']:.1f}")
         bar.close()
-        summary = {**summarize(self.task, curve, iterations, progress), "outcome": "finished"}
+        summary = {
+            **summarize(self.task, curve, iterations, progress),
+            "outcome": "finished",
+            "torch_threads": self.threads,
+        }
         self.dir.mark_done(summary)
         return summary
 
@@ -322,6 +343,7 @@ class CellRunner:
         sync_jsonl(self.dir.curve_jsonl, curve)
         sync_jsonl(self.dir.iterations_jsonl, iterations)
         summary = {**summarize(self.task, curve, iterations, progress), "outcome": "diverged", "diverged": divergence}
+        summary["torch_threads"] = self.threads
         self.dir.mark_diverged(divergence, summary)
         print(
             f"adpo-bench: {self.cell.label} diverged at iteration {iteration} ({quantity} is {value}); "

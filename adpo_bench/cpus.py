@@ -1,0 +1,29 @@
+"""How many torch threads a cell gets: its share of the cores this process may use."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def available_cores() -> int:
+    """The CPUs this process may use: its affinity mask, capped by a cgroup (v2) CPU quota."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    try:
+        quota, period = Path("/sys/fs/cgroup/cpu.max").read_text().split()
+        if quota != "max":
+            cores = min(cores, int(quota) // int(period))
+    except (OSError, ValueError):
+        pass
+    return max(1, cores)
+
+
+def threads_per_cell(workers: int, env_workers: int = 0, cores: int | None = None) -> int:
+    """Torch threads for each of ``workers`` cells running at once, so that every cell's threads and
+    its env worker process together stay within its share of the cores (oversubscribed OpenMP
+    threads slow a cell down many times over)."""
+    cores = available_cores() if cores is None else cores
+    return max(1, cores // workers - env_workers)

@@ -1,0 +1,216 @@
+"""Every benchmark of the project in one run, and one table of their figures.
+
+    python benchmarks/run_all.py --output /tmp/bench            # all of it: about 30 minutes on 2 cores
+    python benchmarks/run_all.py --output /tmp/bench --only optimizers update
+    ADPO_BENCH_SCALE=small python benchmarks/run_all.py --output /tmp/bench-check   # a quick check of the machinery
+
+Each part runs in its own process and leaves its raw results in ``--output`` (pytest-benchmark JSON,
+result stores, the scripts' JSON); the table, ``benchmarks.md`` there, puts every comparison the
+README quotes side by side as ratios measured in the same run:
+
+* ``iteration`` (a): the paper-scale DPPO iteration on Hopper (benchmarks/suites/paper-dppo-iteration.toml,
+  medians of 3 iterations per arm), its rollout and update, against the reference code's 58.7 s.
+* ``rollout`` (b): the harness's rollout against the env alone and the sampler alone (bench_rollout.py).
+* ``update`` (c): DPPO's update phases against a bare loop of the same network work, at 1 and 2 threads,
+  and the sampler at 1 and 2 threads (bench_update.py).
+* ``optimizers`` (d): ADAPG's step against fused and foreach AdamW (bench_optimizers.py).
+* ``algorithms`` (e): one paper-scale iteration of each algorithm, the optimizer step's share (bench_algorithms.py).
+* ``memory`` (f): peak resident memory of a DPPO and a replay-based cell, and its growth (memory.py).
+* ``executors`` (g): smoke cells per hour with 2 local workers against 1 (executor_overhead.py).
+
+``ADPO_BENCH_SCALE=small`` shrinks (c), (e) and (f) (benchmarks/paper_cells.py); ``ADPO_BENCH_DEVICE=cuda`` runs
+(c), (e) and (f) on a GPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+REFERENCE_ITERATION_S = 58.7  # the DPPO reference code on a 2-core box (README, "Performance")
+PYTEST = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-o", "addopts=", "--benchmark-only"]
+
+Table = list[str]
+
+
+def row(*cells: object) -> str:
+    return "| " + " | ".join(str(cell) for cell in cells) + " |"
+
+
+def header(*names: str) -> Table:
+    return [row(*names), row(*["---"] * len(names))]
+
+
+def run(command: list[str], log: Path) -> None:
+    print("$", " ".join(command), flush=True)
+    with open(log, "w") as out:
+        result = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, check=False, cwd=HERE.parent)
+    if result.returncode != 0:
+        raise RuntimeError(f"{command[2:4]} failed with exit status {result.returncode}; see {log}")
+
+
+def pytest_benchmark(name: str, output: Path) -> list[dict[str, Any]]:
+    target = output / f"{name}.json"
+    run([*PYTEST, str(HERE / f"bench_{name}.py"), f"--benchmark-json={target}"], output / f"{name}.log")
+    return json.loads(target.read_text())["benchmarks"]  # type: ignore[no-any-return]
+
+
+def by_name(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    return {row["name"]: row for row in rows}
+
+
+def seconds(row: dict[str, Any], stat: str = "median") -> float:
+    return float(row["stats"][stat])
+
+
+def iteration(output: Path) -> Table:
+    results = output / "paper-iter"
+    suite = HERE / "suites" / "paper-dppo-iteration.toml"
+    command = [sys.executable, "-m", "adpo_bench", "run", "--all", "--suite", str(suite), "--results", str(results)]
+    run([*command, "--quiet", "--leaderboards", str(output / "paper-iter-leaderboard")], output / "iteration.log")
+    table = header("arm", "rollout s", "update s", "iteration s", "× the reference's 58.7 s")
+    for log in sorted(results.rglob("iterations.jsonl")):
+        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+        rollout = statistics.median(r["rollout_s"] for r in rows)
+        update = statistics.median(r["update_s"] for r in rows)
+        total = rollout + update
+        arm = log.parent.parent.name
+        speedup = REFERENCE_ITERATION_S / total
+        table.append(row(arm, f"{rollout:.1f}", f"{update:.1f}", f"**{total:.1f}**", f"{speedup:.2f}× faster"))
+    return table
+
+
+def rollout(output: Path) -> Table:
+    rows = by_name(pytest_benchmark("rollout", output))
+    loop = seconds(rows["test_rollout[in-process]"])
+    table = header("layout", "s per rollout", "env steps/s", "× the in-process loop")
+    for layout in ("env-only", "sampler-only", "in-process", "2-workers"):
+        s = seconds(rows[f"test_rollout[{layout}]"])
+        rate = rows[f"test_rollout[{layout}]"]["extra_info"].get("env_steps_per_s", "")
+        table.append(row(layout, f"{s:.3f}", rate, f"{loop / s:.2f}"))
+    env, sampler = seconds(rows["test_rollout[env-only]"]), seconds(rows["test_rollout[sampler-only]"])
+    table.append(row("env + sampler (sum)", f"{env + sampler:.3f}", "", f"{loop / (env + sampler):.2f}"))
+    return table
+
+
+def update(output: Path) -> Table:
+    rows = by_name(pytest_benchmark("update", output))
+    table = header("threads", "phase", "DPPO s", "bare loop s", "bare ÷ DPPO (target ≥ 0.80)")
+    for threads in (1, 2):
+        prepare_dppo = seconds(rows[f"test_update[update-prepare-dppo-{threads}]"])
+        prepare_bare = seconds(rows[f"test_update[update-prepare-bare-{threads}]"])
+        full_dppo = seconds(rows[f"test_update[update-full-dppo-{threads}]"])
+        full_bare = seconds(rows[f"test_update[update-full-bare-{threads}]"])
+        phases = {
+            "before the minibatches": (prepare_dppo, prepare_bare),
+            "minibatches": (full_dppo - prepare_dppo, full_bare - prepare_bare),
+            "whole update": (full_dppo, full_bare),
+        }
+        for phase, (dppo, bare) in phases.items():
+            table.append(row(threads, phase, f"{dppo:.2f}", f"{bare:.2f}", f"{bare / dppo:.2f}"))
+    one, two = seconds(rows["test_sampler[1]"]), seconds(rows["test_sampler[2]"])
+    sampler = f"{one * 1e3:.1f} / {two * 1e3:.1f}"
+    table.append(row("1 / 2", "sampler, one rollout step (ms)", sampler, "", f"2 threads: {one / two:.2f}×"))
+    return table
+
+
+def optimizers(output: Path) -> Table:
+    rows = pytest_benchmark("optimizers", output)
+    table = header("network", "optimizer", "ms per step (min)", "× fused AdamW")
+    for group in sorted({r["group"] for r in rows}):
+        members = {r["params"]["name"]: r for r in rows if r["group"] == group}
+        base = seconds(members["adamw-fused"], "min")
+        for name, member in members.items():
+            ms = seconds(member, "min")
+            table.append(row(member["params"]["network"], name, f"{ms * 1e3:.2f}", f"{ms / base:.2f}"))
+    return table
+
+
+def algorithms(output: Path) -> Table:
+    rows = pytest_benchmark("algorithms", output)
+    table = header("cell", "rollout s", "update s", "iteration s", "grad steps", "optimizer step s", "its share")
+    for result in rows:
+        info = result["extra_info"]
+        total = info["rollout_s"] + info["update_s"]
+        step = info["optimizer_step_s"]
+        numbers = (f"{info['rollout_s']:.1f}", f"{info['update_s']:.1f}", f"{total:.1f}", info["grad_steps"])
+        table.append(row(result["name"].removeprefix("test_"), *numbers, f"{step:.2f}", f"{step / total:.1%}"))
+    return table
+
+
+def memory(output: Path) -> Table:
+    target = output / "memory.json"
+    run([sys.executable, str(HERE / "memory.py"), "--output", str(target)], output / "memory.log")
+    table = header(
+        "cell", "replay buffer MiB", "peak RSS MiB", "RSS after the first / last iteration MiB", "growth MiB"
+    )
+    for cell in json.loads(target.read_text()):
+        rss = f"{cell['rss_first_mib']:.0f} / {cell['rss_last_mib']:.0f}"
+        growth = f"{cell['growth_mib']:+.1f} (over {len(cell['iterations'])} iterations)"
+        table.append(row(cell["cell"], f"{cell['buffer_mib']:.0f}", f"{cell['peak_mib']:.0f}", rss, growth))
+    return table
+
+
+def executors(output: Path) -> Table:
+    folder = output / "executors"
+    script = str(HERE / "executor_overhead.py")
+    run([sys.executable, script, "--output", str(folder), "--skip-start-cost"], output / "executors.log")
+    result = json.loads((folder / "overhead.json").read_text())
+    table = header("local workers", "smoke cells", "wall s", "cells per hour")
+    for r in result["throughput"]:
+        table.append(row(r["workers"], r["cells"], f"{r['wall_s']:.0f}", f"{r['cells_per_hour']:.0f}"))
+    one, two = (r["cells_per_hour"] for r in result["throughput"])
+    table.append(row("2 ÷ 1", "", "", f"{two / one:.2f}×"))
+    return table
+
+
+PARTS: dict[str, tuple[str, Callable[[Path], Table]]] = {
+    "iteration": ("(a) A paper-scale DPPO iteration on Hopper", iteration),
+    "rollout": ("(b) The rollout against the env alone and the sampler alone (20 envs × 50 chunk steps)", rollout),
+    "update": ("(c) DPPO's update against a bare loop of the same work, 1 and 2 threads", update),
+    "optimizers": ("(d) One optimizer step, ADAPG against AdamW (one thread)", optimizers),
+    "algorithms": ("(e) One paper-scale iteration of each algorithm", algorithms),
+    "memory": ("(f) Resident memory", memory),
+    "executors": ("(g) Cells per hour with 2 local workers against 1 (smoke)", executors),
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--output", type=Path, required=True, help="a folder for the raw results and benchmarks.md")
+    parser.add_argument("--only", nargs="+", choices=list(PARTS), help="only these parts")
+    args = parser.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    args.output.mkdir(parents=True, exist_ok=True)
+    scale = os.environ.get("ADPO_BENCH_SCALE", "paper")
+    device = os.environ.get("ADPO_BENCH_DEVICE", "cpu")
+    lines = [
+        "# adpo_bench benchmarks",
+        "",
+        f"`{' '.join(['python', 'benchmarks/run_all.py', *sys.argv[1:]])}` (scale {scale}, device {device}) on "
+        f"{platform.machine()} with {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M')}; "
+        f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())}.",
+    ]
+    for key in args.only or list(PARTS):
+        title, part = PARTS[key]
+        started = time.perf_counter()
+        table = part(args.output)
+        lines += ["", f"## {title}", "", *table, "", f"({time.perf_counter() - started:.0f} s)"]
+        (args.output / "benchmarks.md").write_text("\n".join(lines) + "\n")
+    lines += ["", f"load average after: {', '.join(f'{x:.2f}' for x in os.getloadavg())}."]
+    (args.output / "benchmarks.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
