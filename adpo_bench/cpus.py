@@ -21,9 +21,14 @@ def available_cores() -> int:
     return max(1, cores)
 
 
-def threads_per_cell(workers: int, env_workers: int = 0, cores: int | None = None) -> int:
-    """Torch threads for each of ``workers`` cells running at once, so that every cell's threads and
-    its env worker process together stay within its share of the cores (oversubscribed OpenMP
-    threads slow a cell down many times over)."""
+def threads_per_cell(workers: int, cores: int | None = None) -> int:
+    """The torch threads of each of ``workers`` cells running at once: its share of the cores."""
     cores = available_cores() if cores is None else cores
-    return max(1, cores // workers - env_workers)
+    return max(1, cores // workers)
+
+
+def rollout_threads(threads: int, env_workers: int) -> int:
+    """A cell's torch threads while its envs step in a worker process beside the sampler: that process
+    takes one of the cell's cores (oversubscribed OpenMP threads slow a cell down many times over).
+    The update, when the envs are idle, has all ``threads``."""
+    return max(1, threads - env_workers)

@@ -14,6 +14,10 @@ which a fresh policy never reaches. Groups, each at 1 and 2 threads:
   forward of the fine-tuned ε-network over 5,000 × 10 rows and of the critic over 5,000, a plain
   squared loss, backward, and a fused AdamW step for each. (minibatches = full − prepare.)
 * ``sampler``: one rollout step's denoising chain for the 40 envs (DPPO's ``act``).
+* ``matmul``: the machine's rate for the update's largest matmul (50,000 × 512 by 512 × 512), the
+  ceiling of what the update's network work can reach; ``extra_info["gflop"]`` of the update tests is
+  their network work in GFLOP (a linear layer's forward 2·rows·weights, backward twice that), so that
+  GFLOP/s of each phase can be set against it.
 
     pytest benchmarks/bench_update.py --benchmark-group-by=group --benchmark-columns=min,mean,rounds
     ADPO_BENCH_SCALE=small pytest benchmarks/bench_update.py   # the same at a check's size
@@ -27,7 +31,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 import torch
-from paper_cells import cell_runner, paper_cell
+from paper_cells import DEVICE, cell_runner, paper_cell
 
 from adpo_bench.algorithms.base import Transition
 from adpo_bench.algorithms.dppo import DPPO
@@ -146,6 +150,7 @@ def test_update(benchmark, runner: CellRunner, threads: int, work: str, phase: s
     assert isinstance(algo, DPPO)
     benchmark.group = f"{phase}-{threads}-threads"
     epochs = 0 if phase == "update-prepare" else None
+    benchmark.extra_info["gflop"] = network_gflop(algo, with_minibatches=epochs is None)
     if work == "dppo":
         config = algo.config
         try:
@@ -158,6 +163,36 @@ def test_update(benchmark, runner: CellRunner, threads: int, work: str, phase: s
             benchmark.pedantic(bare_prepare, args=(algo, rows), rounds=3, warmup_rounds=1)
         else:
             benchmark.pedantic(bare_update(algo, rows), rounds=3, warmup_rounds=1)
+
+
+def linear_weights(module: torch.nn.Module) -> int:
+    return sum(m.weight.numel() for m in module.modules() if isinstance(m, torch.nn.Linear))
+
+
+def network_gflop(algo: DPPO, with_minibatches: bool) -> float:
+    """The update's network work: forward passes before the minibatches, then forward and backward per minibatch."""
+    cfg, ctx = algo.config, algo.ctx
+    total, k = ctx.n_envs * ctx.n_steps, cfg.ft_denoising_steps
+    actor, critic = linear_weights(algo.actor_ft), linear_weights(algo.critic)
+    flop = 2 * (2 * total * critic + total * k * actor)
+    if with_minibatches:
+        batch = min(cfg.batch_size, total)
+        flop += cfg.update_epochs * (total // batch) * 6 * (batch * k * actor + batch * critic)
+    return flop / 1e9
+
+
+@pytest.mark.parametrize("threads", THREADS, indirect=True)
+def test_matmul(benchmark, threads: int):
+    benchmark.group = "matmul"
+    device = torch.device(DEVICE)
+    a, b = torch.randn(50_000, 512, device=device), torch.randn(512, 512, device=device)
+
+    def multiply() -> None:
+        torch.mm(a, b)
+        synchronize(device)
+
+    benchmark.pedantic(multiply, rounds=20, warmup_rounds=2)
+    benchmark.extra_info["gflop"] = 2 * 50_000 * 512 * 512 / 1e9
 
 
 @pytest.mark.parametrize("threads", THREADS, indirect=True)

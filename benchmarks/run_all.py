@@ -9,7 +9,9 @@ result stores, the scripts' JSON); the table, ``benchmarks.md`` there, puts ever
 README quotes side by side as ratios measured in the same run:
 
 * ``iteration`` (a): the paper-scale DPPO iteration on Hopper (benchmarks/suites/paper-dppo-iteration.toml,
-  medians of 3 iterations per arm), its rollout and update, against the reference code's 58.7 s.
+  medians of 3 iterations per arm), its rollout and update, against the reference code's 58.7 s; and
+  the same with the envs in two groups stepping in worker processes while the policy samples the
+  other group (``env_groups = 2``, ``env_workers = 1``).
 * ``rollout`` (b): the harness's rollout against the env alone and the sampler alone (bench_rollout.py).
 * ``update`` (c): DPPO's update phases against a bare loop of the same network work, at 1 and 2 threads,
   and the sampler at 1 and 2 threads (bench_update.py).
@@ -73,20 +75,32 @@ def seconds(row: dict[str, Any], stat: str = "median") -> float:
     return float(row["stats"][stat])
 
 
+def overlapped(suite: Path, output: Path) -> Path:
+    """The suite with its 40 envs in two groups stepping in worker processes while the policy samples."""
+    text = suite.read_text().replace('name = "paper-dppo-iteration"', 'name = "paper-dppo-iteration-overlap"')
+    text = text.replace("[budget]\n", "[budget]\nenv_groups = 2\n").replace(
+        "[execution]\n", "[execution]\nenv_workers = 1\n"
+    )
+    target = output / "paper-dppo-iteration-overlap.toml"
+    target.write_text(text)
+    return target
+
+
 def iteration(output: Path) -> Table:
     results = output / "paper-iter"
-    suite = HERE / "suites" / "paper-dppo-iteration.toml"
-    command = [sys.executable, "-m", "adpo_bench", "run", "--all", "--suite", str(suite), "--results", str(results)]
-    run([*command, "--quiet", "--leaderboards", str(output / "paper-iter-leaderboard")], output / "iteration.log")
-    table = header("arm", "rollout s", "update s", "iteration s", "× the reference's 58.7 s")
-    for log in sorted(results.rglob("iterations.jsonl")):
-        rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-        rollout = statistics.median(r["rollout_s"] for r in rows)
-        update = statistics.median(r["update_s"] for r in rows)
-        total = rollout + update
-        arm = log.parent.parent.name
-        speedup = REFERENCE_ITERATION_S / total
-        table.append(row(arm, f"{rollout:.1f}", f"{update:.1f}", f"**{total:.1f}**", f"{speedup:.2f}× faster"))
+    plain = HERE / "suites" / "paper-dppo-iteration.toml"
+    table = header("envs", "arm", "rollout s", "update s", "iteration s", "× the reference's 58.7 s")
+    for layout, suite in (("one group, in process", plain), ("two groups in workers", overlapped(plain, output))):
+        command = [sys.executable, "-m", "adpo_bench", "run", "--all", "--suite", str(suite), "--results", str(results)]
+        run([*command, "--quiet", "--leaderboards", str(output / "paper-iter-leaderboard")], output / "iteration.log")
+        for log in sorted((results / suite.stem).rglob("iterations.jsonl")):
+            rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+            rollout = statistics.median(r["rollout_s"] for r in rows)
+            update = statistics.median(r["update_s"] for r in rows)
+            total = rollout + update
+            speedup = REFERENCE_ITERATION_S / total
+            numbers = (f"{rollout:.1f}", f"{update:.1f}", f"**{total:.1f}**", f"{speedup:.2f}× faster")
+            table.append(row(layout, log.parent.parent.name, *numbers))
     return table
 
 
@@ -105,22 +119,31 @@ def rollout(output: Path) -> Table:
 
 def update(output: Path) -> Table:
     rows = by_name(pytest_benchmark("update", output))
-    table = header("threads", "phase", "DPPO s", "bare loop s", "bare ÷ DPPO (target ≥ 0.80)")
+    columns = ("threads", "phase", "DPPO s", "bare loop s", "bare ÷ DPPO (target ≥ 0.80)", "DPPO GFLOP/s")
+    table = header(*columns)
     for threads in (1, 2):
-        prepare_dppo = seconds(rows[f"test_update[update-prepare-dppo-{threads}]"])
-        prepare_bare = seconds(rows[f"test_update[update-prepare-bare-{threads}]"])
-        full_dppo = seconds(rows[f"test_update[update-full-dppo-{threads}]"])
-        full_bare = seconds(rows[f"test_update[update-full-bare-{threads}]"])
+        prepare_dppo, prepare_bare, full_dppo, full_bare = (
+            rows[f"test_update[{phase}-{work}-{threads}]"]
+            for phase in ("update-prepare", "update-full")
+            for work in ("dppo", "bare")
+        )
         phases = {
-            "before the minibatches": (prepare_dppo, prepare_bare),
-            "minibatches": (full_dppo - prepare_dppo, full_bare - prepare_bare),
-            "whole update": (full_dppo, full_bare),
+            "before the minibatches": (prepare_dppo, prepare_bare, 0.0),
+            "whole update": (full_dppo, full_bare, 0.0),
+            "minibatches (whole − before)": (full_dppo, full_bare, 1.0),
         }
-        for phase, (dppo, bare) in phases.items():
-            table.append(row(threads, phase, f"{dppo:.2f}", f"{bare:.2f}", f"{bare / dppo:.2f}"))
+        for phase, (dppo_row, bare_row, minus_prepare) in phases.items():
+            dppo = seconds(dppo_row) - minus_prepare * seconds(prepare_dppo)
+            bare = seconds(bare_row) - minus_prepare * seconds(prepare_bare)
+            gflop = dppo_row["extra_info"]["gflop"] - minus_prepare * prepare_dppo["extra_info"]["gflop"]
+            table.append(row(threads, phase, f"{dppo:.2f}", f"{bare:.2f}", f"{bare / dppo:.2f}", f"{gflop / dppo:.0f}"))
+    for threads in (1, 2):
+        matmul = rows[f"test_matmul[{threads}]"]
+        rate = matmul["extra_info"]["gflop"] / seconds(matmul, "min")
+        table.append(row(threads, "a bare 50,000×512 by 512×512 matmul (the ceiling)", "", "", "", f"{rate:.0f}"))
     one, two = seconds(rows["test_sampler[1]"]), seconds(rows["test_sampler[2]"])
     sampler = f"{one * 1e3:.1f} / {two * 1e3:.1f}"
-    table.append(row("1 / 2", "sampler, one rollout step (ms)", sampler, "", f"2 threads: {one / two:.2f}×"))
+    table.append(row("1 / 2", "sampler, one rollout step (ms)", sampler, "", f"2 threads: {one / two:.2f}×", ""))
     return table
 
 

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 
-from adpo_bench.cpus import available_cores, threads_per_cell
-from adpo_bench.executors.base import Job
+from adpo_bench.algorithms.dppo import DPPO
+from adpo_bench.cpus import available_cores, rollout_threads, threads_per_cell
 from adpo_bench.executors.local import LocalExecutor
 from adpo_bench.harness.run_cell import run_cell
 
@@ -20,23 +22,46 @@ def test_available_cores_lies_within_the_affinity_mask():
     assert 1 <= available_cores() <= len(os.sched_getaffinity(0))
 
 
-@pytest.mark.parametrize(
-    ("workers", "env_workers", "cores", "threads"),
-    [(1, 0, 2, 2), (2, 0, 2, 1), (1, 1, 2, 1), (3, 0, 2, 1), (2, 0, 16, 8), (4, 1, 16, 3), (1, 0, 1, 1)],
-)
-def test_cells_share_the_cores(workers: int, env_workers: int, cores: int, threads: int):
-    assert threads_per_cell(workers, env_workers, cores=cores) == threads
+@pytest.mark.parametrize(("workers", "cores", "threads"), [(1, 2, 2), (2, 2, 1), (3, 2, 1), (2, 16, 8), (1, 1, 1)])
+def test_cells_share_the_cores(workers: int, cores: int, threads: int):
+    assert threads_per_cell(workers, cores=cores) == threads
 
 
-def test_the_local_executor_splits_the_cores_unless_told(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_an_env_worker_takes_one_of_the_cells_threads_during_the_rollout():
+    assert [rollout_threads(t, 1) for t in (1, 2, 8)] == [1, 1, 7]
+    assert [rollout_threads(t, 0) for t in (1, 2, 8)] == [1, 2, 8]
+
+
+def test_the_local_executor_splits_the_cores_unless_told(monkeypatch: pytest.MonkeyPatch):
     monkeypatch.setattr("adpo_bench.cpus.available_cores", lambda: 8)
-    _, plain = tiny_cell(tmp_path / "plain")
-    with_workers = TINY_SUITE.replace("[budget]", "[execution]\nenv_workers = 1\n\n[budget]")
-    _, env_workers = tiny_cell(tmp_path / "env-workers", text=with_workers)
-    assert LocalExecutor(workers=2).threads_for(Job("a", plain.path)) == 4
-    assert LocalExecutor(workers=2).threads_for(Job("b", env_workers.path)) == 3
-    assert LocalExecutor(workers=1).threads_for(Job("a", plain.path)) == 8
-    assert LocalExecutor(workers=2, threads=1).threads_for(Job("a", plain.path)) == 1
+    assert LocalExecutor(workers=2).threads == 4
+    assert LocalExecutor(workers=1).threads == 8
+    assert LocalExecutor(workers=2, threads=1).threads == 1
+
+
+def test_a_cell_with_an_env_worker_samples_on_one_thread_fewer_and_updates_on_all(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    text = TINY_SUITE.replace("[budget]", "[execution]\nenv_workers = 1\n\n[budget]")
+    _, cell_dir = tiny_cell(tmp_path, n_iterations=2, text=text)
+    seen: dict[str, set[int]] = {"act": set(), "update": set()}
+    act, update = DPPO.act, DPPO.update
+
+    def counted(name: str, method: Callable[..., Any]) -> Callable[..., Any]:
+        def wrapper(self: DPPO, *args: Any, **kwargs: Any) -> Any:
+            seen[name].add(torch.get_num_threads())
+            return method(self, *args, **kwargs)
+
+        return wrapper
+
+    monkeypatch.setattr(DPPO, "act", counted("act", act))
+    monkeypatch.setattr(DPPO, "update", counted("update", update))
+    before = torch.get_num_threads()
+    try:
+        run_cell(cell_dir, threads=2)
+    finally:
+        torch.set_num_threads(before)
+    assert seen == {"act": {1}, "update": {2}}
 
 
 def test_a_resumed_cell_keeps_the_thread_count_it_started_with(tmp_path: Path, capfd: pytest.CaptureFixture[str]):

@@ -37,8 +37,9 @@ log = logging.getLogger(__name__)
 
 MEDIUM_TARGETS: dict[str, float] = {"hopper": 1200.0, "walker2d": 1700.0, "halfcheetah": 4000.0}
 # SAC on one torch thread does about 55-65 env steps/s on the 2-core reference box, so the cap
-# allows about two hours per task; training stops at the first evaluation that reaches the target.
-DEFAULT_MAX_STEPS = 400_000
+# allows about five hours per task (resumable across sessions); training stops at the first
+# evaluation that reaches the target, which is what decides how long a task takes.
+DEFAULT_MAX_STEPS = 1_000_000
 EVAL_EVERY = 5_000
 EVAL_EPISODES = 5
 SAVE_EVERY = 25_000

@@ -7,7 +7,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor, as_completed
 
 from adpo_bench.cpus import threads_per_cell
-from adpo_bench.executors.base import BUSY_EXIT, Job, OnDone, Outcome, cell_execution, run_in_process
+from adpo_bench.executors.base import BUSY_EXIT, Job, OnDone, Outcome, run_in_process
 
 
 class LocalExecutor:
@@ -19,17 +19,12 @@ class LocalExecutor:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self.threads = threads
-
-    def threads_for(self, job: Job) -> int:
-        if self.threads:
-            return self.threads
-        return threads_per_cell(self.workers, int(cell_execution(job.path).get("env_workers", 0)))
+        self.threads = threads or threads_per_cell(workers)
 
     def run(self, jobs: list[Job], on_done: OnDone) -> None:
         if self.workers == 1:
             for job in jobs:
-                on_done(job, run_in_process(job.path, self.threads_for(job)))
+                on_done(job, run_in_process(job.path, self.threads))
             return
         with ThreadPoolExecutor(max_workers=self.workers) as pool:
             futures = {pool.submit(self._subprocess, job): job for job in jobs}
@@ -45,7 +40,7 @@ class LocalExecutor:
             "run",
             str(job.path),
             "--threads",
-            str(self.threads_for(job)),
+            str(self.threads),
         ]
         with open(job.path / "run.log", "ab") as log:
             result = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, check=False)

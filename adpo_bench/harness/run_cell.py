@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 from adpo_bench import registry
 from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, OptimizerFactory, build_config
 from adpo_bench.checkpoints.io import CheckpointError, load_checkpoint
-from adpo_bench.cpus import threads_per_cell
+from adpo_bench.cpus import rollout_threads, threads_per_cell
 from adpo_bench.fileio import CorruptFile, remove_stale_temporaries, sync_jsonl
 from adpo_bench.harness.plan import Cell
 from adpo_bench.harness.rollout import EnvPool, EpisodeStats
@@ -126,8 +126,7 @@ class CellRunner:
         self.cell, self.dir = cell, cell_dir
         config = cell.config
         self.budget = config["budget"]
-        self.requested_threads = threads
-        self.threads = threads or threads_per_cell(1, int(cell.execution.get("env_workers", 0)))
+        self.threads = threads or threads_per_cell(1)
         self.device = torch.device(cell.execution.get("device", "cpu"))
         self.task: TaskSpec = registry.tasks.get(cell.task)
         checkpoint = registry.checkpoints.get(config["checkpoint"]["name"])
@@ -178,6 +177,7 @@ class CellRunner:
         self.eval_envs.close()
 
     def _evaluate(self, progress: Progress) -> dict[str, Any]:
+        torch.set_num_threads(self.rollout_threads)
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(self.cell.seed + EVAL_SEED_OFFSET + progress.iteration)
             stats = self.eval_envs.evaluate(self.algo, self.cell.seed + EVAL_SEED_OFFSET, self.eval_steps)
@@ -188,6 +188,10 @@ class CellRunner:
         if self.device.type == "cuda":
             state["cuda"] = torch.cuda.get_rng_state(self.device)
         return state
+
+    @property
+    def rollout_threads(self) -> int:
+        return rollout_threads(self.threads, int(self.cell.execution.get("env_workers", 0)))
 
     def _pin_threads(self, state: dict[str, Any] | None) -> None:
         """Run with the thread count the cell started with: it changes how matmuls split their sums,
@@ -201,7 +205,6 @@ class CellRunner:
                 flush=True,
             )
             self.threads = int(pinned)
-        torch.set_num_threads(self.threads)
 
     def _save(self, progress: Progress, curve: list[dict[str, Any]], iterations: list[dict[str, Any]]) -> None:
         state = {
@@ -265,8 +268,10 @@ class CellRunner:
             t0 = time.perf_counter()
             if it > 0 and self.budget["reset_every_iteration"]:
                 self.train_envs.reset(iteration_seed(self.cell.seed, it))
+            torch.set_num_threads(self.rollout_threads)
             episodes = self.train_envs.collect(self.algo, self.budget["n_steps"])
             t1 = time.perf_counter()
+            torch.set_num_threads(self.threads)
             metrics = self.algo.update(it)
             t2 = time.perf_counter()
             row = {
