@@ -20,6 +20,8 @@ from adpo_bench.algorithms.dppo import DPPO
 from adpo_bench.checkpoints.io import load_checkpoint
 from adpo_bench.harness.rollout import EnvPool
 from adpo_bench.harness.run_cell import optimizer_factory
+from adpo_bench.specs import TaskSpec
+from adpo_bench.tasks.base import Normalization
 
 N_ENVS, N_STEPS = 20, 50
 ADAMW = {"optimizer": "adamw", "hyperparameters": {}}
@@ -32,7 +34,7 @@ class Sampler(DPPO):
         pass
 
 
-def _sampler() -> tuple[Sampler, object, object]:
+def _sampler() -> tuple[Sampler, TaskSpec, Normalization]:
     torch.set_num_threads(1)
     task = registry.tasks.get("hopper")
     policy, normalization = load_checkpoint(registry.checkpoints.get("hopper-medium-bc"), task)
@@ -56,7 +58,7 @@ def test_rollout(benchmark, layout: str):
         pool.reset(0)
         try:
             if layout == "env-only":
-                env = pool.groups[0].env
+                env = pool.groups[0].env  # type: ignore[union-attr]  # one in-process group here
                 rng = np.random.default_rng(0)
                 chunks = rng.uniform(-1, 1, (N_STEPS, N_ENVS, task.act_steps, task.act_dim))
                 benchmark.pedantic(lambda: [env.step(c) for c in chunks], rounds=3)
