@@ -111,7 +111,7 @@ def test_list_suites_shows_every_builtin_with_its_size_description_and_expected_
         cells = len(suite.tasks) * len(suite.algorithms) * len(suite.arms) * len(suite.seeds)
         assert f"{name:<24} {cells:>4} cells  {suite.description}" in out
         assert f"expected: {suite.expected_time}" in out
-    assert "demo                       36 cells" in out
+    assert "demo                       60 cells" in out
 
 
 def test_expected_time_is_a_string_in_the_suite_table():

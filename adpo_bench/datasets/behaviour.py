@@ -4,7 +4,8 @@ D4RL made its ``medium`` data by training SAC online, stopping early at roughly 
 expert return, and rolling that policy out. We do the same on the Gymnasium ``-v5`` envs, with
 these chosen targets (evaluation mean return over ``EVAL_EPISODES`` stochastic episodes):
 
-* hopper 1200, walker2d 1700, halfcheetah 4000 (see :data:`MEDIUM_TARGETS`).
+* hopper 1200, walker2d 1700, halfcheetah 4000 (see :data:`MEDIUM_TARGETS`), from seed 0 but
+  HalfCheetah's (:data:`BEHAVIOUR_SEEDS`).
 
 Training stops at the first evaluation that reaches the target, and that policy is kept; or at
 a step cap, and then the best-evaluated snapshot is kept (evaluations are noisy and SAC's return
@@ -36,6 +37,9 @@ from adpo_bench.tasks.mujoco import ENV_IDS
 log = logging.getLogger(__name__)
 
 MEDIUM_TARGETS: dict[str, float] = {"hopper": 1200.0, "walker2d": 1700.0, "halfcheetah": 4000.0}
+# HalfCheetah's SAC from seed 0 learns to run on its back (rooty ≈ π through the whole episode, return
+# ≈ 1,200 at 100k steps), a local optimum it does not leave; seed 1 trains its behaviour policy instead.
+BEHAVIOUR_SEEDS: dict[str, int] = {"halfcheetah": 1}
 # SAC on one torch thread does about 55-65 env steps/s on the 2-core reference box, so the cap
 # allows about five hours per task (resumable across sessions); training stops at the first
 # evaluation that reaches the target, which is what decides how long a task takes.
@@ -114,6 +118,10 @@ def require_sb3() -> ModuleType:
             f"training a behaviour policy needs Stable-Baselines3: `{INSTALL_HINT}` ({exc})"
         ) from exc
     return stable_baselines3
+
+
+def behaviour_seed(task: str) -> int:
+    return BEHAVIOUR_SEEDS.get(task, 0)
 
 
 def behaviour_dir(task: str, root: str | Path | None = None) -> Path:
@@ -198,6 +206,11 @@ def train_behaviour(
 
     folder = behaviour_dir(task, root)
     existing = read_behaviour_info(task, root)
+    if existing is not None and existing.seed != seed:
+        raise ValueError(
+            f"{folder} holds the behaviour policy of seed {existing.seed}, not {seed}: "
+            f"move it away to train seed {seed}"
+        )
     if existing is not None and existing.finished:
         return existing
     folder.mkdir(parents=True, exist_ok=True)

@@ -25,7 +25,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from numpy.typing import NDArray
 
-from adpo_bench.datasets.behaviour import DEFAULT_MAX_STEPS, load_policy, train_behaviour
+from adpo_bench.datasets.behaviour import DEFAULT_MAX_STEPS, behaviour_seed, load_policy, train_behaviour
 from adpo_bench.datasets.minari_io import Episode, Transitions, load_transitions, write_dataset
 from adpo_bench.tasks.mujoco import D4RL_SCORES, ENV_IDS, EPISODE_STEPS, box
 
@@ -199,14 +199,16 @@ def make_medium(
     root: str | Path | None = None,
     *,
     n_transitions: int = N_TRANSITIONS,
-    seed: int = DEFAULT_SEED,
+    seed: int | None = None,
     n_envs: int = ROLLOUT_ENVS,
     max_train_steps: int = DEFAULT_MAX_STEPS,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Train (or reuse) the behaviour policy of ``task``, roll it out and write the data set."""
+    """Train (or reuse) the behaviour policy of ``task`` (from ``seed``, default the task's
+    :func:`behaviour_seed`), roll it out from ``seed + 1`` and write the data set."""
     if task not in ENV_IDS:
         raise ValueError(f"no medium data set for task {task!r}; known: {sorted(ENV_IDS)}")
+    seed = behaviour_seed(task) if seed is None else seed
     train_behaviour(task, root, seed=seed, max_steps=max_train_steps, progress=progress)
     model, info = load_policy(task, root)
     import torch

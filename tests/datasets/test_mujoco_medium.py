@@ -161,3 +161,14 @@ def test_behaviour_training_resumes_and_feeds_the_maker(data_root: Path) -> None
     provenance = manifest["provenance"]
     assert provenance["behaviour"]["steps_trained"] == 400 and provenance["behaviour"]["policy_sha256"]
     assert len(load_transitions(DATASET_IDS["hopper"], root=data_root)) >= 200
+
+
+def test_a_behaviour_run_of_another_seed_is_not_resumed(data_root: Path) -> None:
+    pytest.importorskip("stable_baselines3")
+    folder = behaviour.behaviour_dir("halfcheetah", data_root)
+    folder.mkdir(parents=True)
+    started = behaviour.BehaviourInfo("halfcheetah", "HalfCheetah-v5", "SAC", "2.x", 0, 4000.0, 1000, steps_trained=50)
+    (folder / behaviour.PROGRESS).write_text(json.dumps(started.to_dict()))
+    assert behaviour.behaviour_seed("halfcheetah") == 1 and behaviour.behaviour_seed("walker2d") == 0
+    with pytest.raises(ValueError, match="holds the behaviour policy of seed 0, not 1: move it away"):
+        behaviour.train_behaviour("halfcheetah", data_root, seed=1)
