@@ -176,3 +176,29 @@ def test_shipped_reach_checkpoint_is_medium():
             total += reward
     score = task.normalized_score(float(total.mean()))
     assert 0.4 < score < 0.8, score  # clearly better than random, clearly short of optimal
+
+
+def _sample_by_tensors(policy: DiffusionPolicy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+    """The reverse chain written with p_mean_std's per-row (B, 1, 1) schedule tensors."""
+    x = torch.randn(obs.shape[0], policy.config.horizon, policy.config.act_dim).clamp_(-3.0, 3.0)
+    for t in range(policy.denoising_steps - 1, -1, -1):
+        mean, std = policy.p_mean_std(x, torch.full((obs.shape[0],), t), obs)
+        if deterministic:
+            std = torch.zeros_like(std) if t == 0 else std.clamp(min=1e-3)
+        else:
+            std = std.clamp(min=0.1)
+        x = mean + std * torch.randn_like(x).clamp_(-3.0, 3.0)
+    return x.clamp(-1.0, 1.0)
+
+
+@pytest.mark.parametrize("deterministic", [False, True])
+def test_sampling_with_scalar_schedule_entries_is_the_per_row_arithmetic_to_the_bit(deterministic: bool):
+    torch.manual_seed(0)
+    policy = small_policy(steps=8)
+    obs = torch.randn(16, 3)
+    with torch.no_grad():
+        torch.manual_seed(1)
+        sampled, _ = policy.sample(obs, deterministic=deterministic)
+        torch.manual_seed(1)
+        reference = _sample_by_tensors(policy, obs, deterministic)
+    assert torch.equal(sampled, reference)

@@ -19,6 +19,13 @@ from torch import Tensor, nn
 from adpo_bench.policy.networks import DiffusionMLP
 
 DETERMINISTIC_MIN_STD = 1e-3
+SAMPLING_SCHEDULE = (
+    "sqrt_recip_alphas_cumprod",
+    "sqrt_recipm1_alphas_cumprod",
+    "mu_coef_x0",
+    "mu_coef_xt",
+    "posterior_std",
+)
 
 
 @dataclass(frozen=True)
@@ -101,12 +108,15 @@ class DiffusionPolicy(nn.Module):
     def _coef(self, name: str, t: Tensor) -> Tensor:
         return getattr(self, name)[t].view(-1, 1, 1)
 
+    def _posterior_mean(self, x: Tensor, eps: Tensor, coef: Callable[[str], Tensor | float]) -> Tensor:
+        x0 = coef("sqrt_recip_alphas_cumprod") * x - coef("sqrt_recipm1_alphas_cumprod") * eps
+        x0 = x0.clamp(-self.config.denoised_clip, self.config.denoised_clip)
+        return coef("mu_coef_x0") * x0 + coef("mu_coef_xt") * x
+
     def p_mean_std(self, x: Tensor, t: Tensor, obs: Tensor, network: nn.Module | None = None) -> tuple[Tensor, Tensor]:
         """Mean of p(x_{t−1} | x_t) and the posterior std (unclipped), both (B, horizon, act_dim)."""
         eps = (network or self.network)(x, t, obs)
-        x0 = self._coef("sqrt_recip_alphas_cumprod", t) * x - self._coef("sqrt_recipm1_alphas_cumprod", t) * eps
-        x0 = x0.clamp(-self.config.denoised_clip, self.config.denoised_clip)
-        mean = self._coef("mu_coef_x0", t) * x0 + self._coef("mu_coef_xt", t) * x
+        mean = self._posterior_mean(x, eps, lambda name: self._coef(name, t))
         return mean, self._coef("posterior_std", t).expand_as(mean)
 
     def q_sample(self, x0: Tensor, t: Tensor, noise: Tensor) -> Tensor:
@@ -143,16 +153,22 @@ class DiffusionPolicy(nn.Module):
         shape = (batch, self.config.horizon, self.config.act_dim)
         x = torch.randn(shape, device=obs.device).clamp_(-randn_clip, randn_clip)
         chain: list[Tensor] | None = [] if record_last else None
+        # Every row shares one t per step, so the schedule enters as Python scalars (the buffers' own
+        # values) instead of gathered (B, 1, 1) tensors: fewer ops per step, the same arithmetic.
+        schedule = {name: getattr(self, name).tolist() for name in SAMPLING_SCHEDULE}
         for t in range(self.denoising_steps - 1, -1, -1):
             if chain is not None and t < record_last:
                 chain.append(x)
             network = network_for_step(t) if network_for_step is not None else self.network
             t_batch = torch.full((batch,), t, device=obs.device, dtype=torch.long)
-            mean, std = self.p_mean_std(x, t_batch, obs, network)
+            eps = network(x, t_batch, obs)
+            at_t = {name: values[t] for name, values in schedule.items()}
+            mean = self._posterior_mean(x, eps, at_t.__getitem__)
+            std = at_t["posterior_std"]
             if deterministic:
-                std = torch.zeros_like(std) if t == 0 else std.clamp(min=DETERMINISTIC_MIN_STD)
+                std = 0.0 if t == 0 else max(std, DETERMINISTIC_MIN_STD)
             else:
-                std = std.clamp(min=min_std)
+                std = max(std, min_std)
             noise = torch.randn_like(x).clamp_(-randn_clip, randn_clip)
             x = mean + std * noise
         if chain is not None:
