@@ -1,11 +1,16 @@
 """Behaviour policies for the MuJoCo medium data sets: Stable-Baselines3 SAC stopped at "medium".
 
-D4RL made its ``medium`` data by training SAC online, stopping early at roughly a third of the
-expert return, and rolling that policy out. We do the same on the Gymnasium ``-v5`` envs, with
-these chosen targets (evaluation mean return over ``EVAL_EPISODES`` stochastic episodes):
+D4RL made its ``medium`` data by training SAC online, stopping early, and rolling that policy out.
+We do the same on the Gymnasium ``-v5`` envs, with these targets (evaluation mean return over
+``EVAL_EPISODES`` stochastic episodes; see :data:`MEDIUM_TARGETS`):
 
-* hopper 1200, walker2d 1700, halfcheetah 4000 (see :data:`MEDIUM_TARGETS`), from seed 0 but
-  HalfCheetah's (:data:`BEHAVIOUR_SEEDS`).
+* walker2d 3400 and halfcheetah 5000: the returns of behaviour cloning on D4RL's medium-v2 data
+  (normalised 75 and 43, the IQL paper's Table 1), so that policies cloned from our data start
+  where the study's did;
+* hopper 1200, the first target, which its shipped data were made with (D4RL's medium BC: ≈ 1700).
+
+Every task trains from seed 0 but HalfCheetah (:data:`BEHAVIOUR_SEEDS`). A resumed run trains to
+the current target.
 
 Training stops at the first evaluation that reaches the target, and that policy is kept; or at
 a step cap, and then the best-evaluated snapshot is kept (evaluations are noisy and SAC's return
@@ -36,7 +41,7 @@ from adpo_bench.tasks.mujoco import ENV_IDS
 
 log = logging.getLogger(__name__)
 
-MEDIUM_TARGETS: dict[str, float] = {"hopper": 1200.0, "walker2d": 1700.0, "halfcheetah": 4000.0}
+MEDIUM_TARGETS: dict[str, float] = {"hopper": 1200.0, "walker2d": 3400.0, "halfcheetah": 5000.0}
 # HalfCheetah's SAC from seed 0 learns to run on its back (rooty ≈ π through the whole episode, return
 # ≈ 1,200 at 100k steps), a local optimum it does not leave; seed 1 trains its behaviour policy instead.
 BEHAVIOUR_SEEDS: dict[str, int] = {"halfcheetah": 1}
@@ -223,7 +228,7 @@ def train_behaviour(
         if existing is not None and (folder / CHECKPOINT).exists() and (folder / REPLAY_BUFFER).exists():
             info = existing
             info.max_steps = max_steps
-            info.target_return = info.target_return if target is None else target
+            info.target_return = MEDIUM_TARGETS[task] if target is None else target
             info.resumed += 1
             model = sb3.SAC.load(folder / CHECKPOINT, env=env, device="cpu")
             model.load_replay_buffer(folder / REPLAY_BUFFER)
