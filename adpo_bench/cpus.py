@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 
-def available_cores() -> int:
+def allowed_cores() -> int:
     """The CPUs this process may use: its affinity mask, capped by a cgroup (v2) CPU quota."""
     try:
         cores = len(os.sched_getaffinity(0))
@@ -19,6 +19,17 @@ def available_cores() -> int:
     except (OSError, ValueError):
         pass
     return max(1, cores)
+
+
+def available_cores() -> int:
+    """The allowed CPUs less those other jobs keep busy (the last minute's load average), at least 1:
+    threads beyond the idle cores oversubscribe them and slow a cell down many times over."""
+    cores = allowed_cores()
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return cores
+    return max(1, min(cores, round(cores - load)))
 
 
 def threads_per_cell(workers: int, cores: int | None = None) -> int:

@@ -11,15 +11,24 @@ import pytest
 import torch
 
 from adpo_bench.algorithms.dppo import DPPO
-from adpo_bench.cpus import available_cores, rollout_threads, threads_per_cell
+from adpo_bench.cpus import allowed_cores, available_cores, rollout_threads, threads_per_cell
 from adpo_bench.executors.local import LocalExecutor
 from adpo_bench.harness.run_cell import run_cell
 
 from .helpers import TINY_SUITE, kill_mid_run, tiny_cell, without_timing
 
 
-def test_available_cores_lies_within_the_affinity_mask():
-    assert 1 <= available_cores() <= len(os.sched_getaffinity(0))
+def test_available_cores_lie_within_the_affinity_mask():
+    assert 1 <= available_cores() <= allowed_cores() <= len(os.sched_getaffinity(0))
+
+
+@pytest.mark.parametrize(("load", "available"), [(0.0, 4), (0.6, 3), (1.5, 2), (3.9, 1), (12.0, 1)])
+def test_cores_that_other_jobs_keep_busy_are_not_available(
+    monkeypatch: pytest.MonkeyPatch, load: float, available: int
+):
+    monkeypatch.setattr("adpo_bench.cpus.allowed_cores", lambda: 4)
+    monkeypatch.setattr(os, "getloadavg", lambda: (load, load, load))
+    assert available_cores() == available
 
 
 @pytest.mark.parametrize(("workers", "cores", "threads"), [(1, 2, 2), (2, 2, 1), (3, 2, 1), (2, 16, 8), (1, 1, 1)])
