@@ -1,4 +1,4 @@
-"""How many torch threads a cell gets: its share of the cores this process may use."""
+"""How many torch threads a cell gets: its share of the idle cores this process may use."""
 
 from __future__ import annotations
 
