@@ -1,6 +1,6 @@
 """Every benchmark of the project in one run, and one table of their figures.
 
-    python benchmarks/run_all.py --output /tmp/bench            # all of it: about 30 minutes on 2 cores
+    python benchmarks/run_all.py --output /tmp/bench            # all of it, at the study's scale
     python benchmarks/run_all.py --output /tmp/bench --only optimizers update
     ADPO_BENCH_SCALE=small python benchmarks/run_all.py --output /tmp/bench-check   # a quick check of the machinery
 
