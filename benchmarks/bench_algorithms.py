@@ -11,14 +11,18 @@ first filled to capacity with random vector steps, as it is after the first 10 (
 others) of a run's 900 iterations: DAWR's update runs its TD(λ) over the whole buffer, so its cost grows
 with the fill. Step hooks on every optimizer, DIPO's per-grad-step action optimizers included, sum
 the seconds inside ``step``. ``extra_info`` holds rollout_s, update_s, optimizer_step_s (also by
-role), optimizer_share (of the iteration), optimizer_share_of_update, optimizer_steps and the
-update's grad-step counts. One round each, on one torch thread; no evaluation, no checkpoint.
+role), optimizer_share (of the iteration), optimizer_share_of_update, optimizer_steps, the
+update's grad-step counts and eval_s, one evaluation as the cell runs it after the iteration (a full
+episode on each of the suite's eval envs; the cost model of `paper` counts them). One round each,
+on one torch thread; no checkpoint.
 
     pytest benchmarks/bench_algorithms.py --benchmark-group-by=group --benchmark-columns=mean
     ADPO_BENCH_SCALE=small pytest benchmarks/bench_algorithms.py   # a check's size (benchmarks/paper_cells.py)
 
-The paper scale takes as long as the study's iterations do (the suite measured 42 s for DPPO on two
-cores), each test once; ``-k dppo`` and the like select. ``small`` only checks that everything runs.
+The paper scale takes as long as the study's iterations do (the README's table: 58 s for DPPO and
+752 s for DIPO on one core), each test once; ``-k dppo`` and the like select. ``small`` only checks
+that everything runs. ``eval_s`` follows the iteration: a replay method's actor has then stepped on
+the random buffer and falls within a few steps, so its evaluation is shorter than in a real run.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from torch.optim.optimizer import register_optimizer_step_post_hook, register_op
 
 from adpo_bench.algorithms.base import Algorithm
 from adpo_bench.algorithms.replay import ReplayAlgorithm
-from adpo_bench.harness.run_cell import iteration_seed
+from adpo_bench.harness.run_cell import Progress, iteration_seed
 from adpo_bench.harness.suite import load_suite
 
 SUITE = load_suite("paper")
@@ -96,10 +100,13 @@ def test_iteration(benchmark, tmp_path: Path, algorithm: str, arm: str) -> None:
         timer = StepTimer(algo)
         with timer.hooked():
             benchmark.pedantic(one_iteration, rounds=1, iterations=1)
+        t0 = time.perf_counter()
+        runner.evaluate(Progress(iteration + 1))
+        times["eval_s"] = time.perf_counter() - t0
     finally:
         runner.close()
     step_s = sum(timer.seconds.values())
-    total_s = times["rollout_s"] + times["update_s"]
+    total_s = times["rollout_s"] + times["update_s"]  # the evaluation is not part of an iteration
     benchmark.extra_info.update(
         times,
         optimizer_step_s=step_s,

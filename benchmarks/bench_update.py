@@ -14,10 +14,13 @@ which a fresh policy never reaches. Groups, each at 1 and 2 threads:
   forward of the fine-tuned ε-network over 5,000 × 10 rows and of the critic over 5,000, a plain
   squared loss, backward, and a fused AdamW step for each. (minibatches = full − prepare.)
 * ``sampler``: one rollout step's denoising chain for the 40 envs (DPPO's ``act``).
-* ``matmul``: the machine's rate for the update's largest matmul (50,000 × 512 by 512 × 512), the
-  ceiling of what the update's network work can reach; ``extra_info["gflop"]`` of the update tests is
-  their network work in GFLOP (a linear layer's forward 2·rows·weights, backward twice that), so that
-  GFLOP/s of each phase can be set against it.
+* ``bare-bf16``: the bare loop under bfloat16 autocast, what the update's network work would cost at
+  lower precision (not a setting of the project: it would change the results, so it only says what
+  would reach a faster update on a CPU with bfloat16 matrix units).
+* ``matmul``: the machine's rate for the update's largest matmul (50,000 × 512 by 512 × 512) in
+  float32, the ceiling of what the update's network work can reach, and in bfloat16;
+  ``extra_info["gflop"]`` of the update tests is their network work in GFLOP (a linear layer's
+  forward 2·rows·weights, backward twice that), so that GFLOP/s of each phase can be set against it.
 
     pytest benchmarks/bench_update.py --benchmark-group-by=group --benchmark-columns=min,mean,rounds
     ADPO_BENCH_SCALE=small pytest benchmarks/bench_update.py   # the same at a check's size
@@ -27,6 +30,7 @@ which a fresh policy never reaches. Groups, each at 1 and 2 threads:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Iterator
 
 import pytest
@@ -143,7 +147,7 @@ def synchronize(device: torch.device) -> None:
 
 
 @pytest.mark.parametrize("threads", THREADS, indirect=True)
-@pytest.mark.parametrize("work", ["dppo", "bare"])
+@pytest.mark.parametrize("work", ["dppo", "bare", "bare-bf16"])
 @pytest.mark.parametrize("phase", ["update-prepare", "update-full"])
 def test_update(benchmark, runner: CellRunner, threads: int, work: str, phase: str):
     algo = runner.algo
@@ -159,10 +163,21 @@ def test_update(benchmark, runner: CellRunner, threads: int, work: str, phase: s
             algo.config = config
     else:
         rows = bare_rows(algo)
-        if epochs == 0:
-            benchmark.pedantic(bare_prepare, args=(algo, rows), rounds=3, warmup_rounds=1)
-        else:
-            benchmark.pedantic(bare_update(algo, rows), rounds=3, warmup_rounds=1)
+        work_fn = functools.partial(bare_prepare, algo, rows) if epochs == 0 else bare_update(algo, rows)
+        dtype = torch.bfloat16 if work == "bare-bf16" else None
+        benchmark.pedantic(autocast(work_fn, algo.device, dtype), rounds=3, warmup_rounds=1)
+
+
+def autocast(work: Callable[[], None], device: torch.device, dtype: torch.dtype | None) -> Callable[[], None]:
+    """``work`` under autocast to ``dtype`` (None: unchanged)."""
+    if dtype is None:
+        return work
+
+    def run() -> None:
+        with torch.autocast(device.type, dtype=dtype):
+            work()
+
+    return run
 
 
 def linear_weights(module: torch.nn.Module) -> int:
@@ -182,10 +197,12 @@ def network_gflop(algo: DPPO, with_minibatches: bool) -> float:
 
 
 @pytest.mark.parametrize("threads", THREADS, indirect=True)
-def test_matmul(benchmark, threads: int):
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_matmul(benchmark, threads: int, dtype: str):
     benchmark.group = "matmul"
     device = torch.device(DEVICE)
-    a, b = torch.randn(50_000, 512, device=device), torch.randn(512, 512, device=device)
+    kind = getattr(torch, dtype)
+    a, b = torch.randn(50_000, 512, device=device, dtype=kind), torch.randn(512, 512, device=device, dtype=kind)
 
     def multiply() -> None:
         torch.mm(a, b)

@@ -6,7 +6,8 @@
 
 Each part runs in its own process and leaves its raw results in ``--output`` (pytest-benchmark JSON,
 result stores, the scripts' JSON); the table, ``benchmarks.md`` there, puts every comparison the
-README quotes side by side as ratios measured in the same run:
+README quotes side by side as ratios measured in the same run (each part's table, with its command, time and
+load average, is kept in ``--output``/parts, so that parts run at different times make one report):
 
 * ``iteration`` (a): the paper-scale DPPO iteration on Hopper (benchmarks/suites/paper-dppo-iteration.toml,
   medians of 3 iterations per arm), its rollout and update, against the reference code's 58.7 s; and
@@ -17,8 +18,11 @@ README quotes side by side as ratios measured in the same run:
   and the sampler at 1 and 2 threads (bench_update.py).
 * ``optimizers`` (d): ADAPG's step against fused and foreach AdamW (bench_optimizers.py).
 * ``algorithms`` (e): one paper-scale iteration of each algorithm, the optimizer step's share (bench_algorithms.py).
-* ``memory`` (f): peak resident memory of a DPPO and a replay-based cell, and its growth (memory.py).
+* ``memory`` (f): peak resident memory of a DPPO and a DQL cell (10⁶-transition buffer), and its growth over
+  3 iterations (memory.py).
 * ``executors`` (g): smoke cells per hour with 2 local workers against 1 (executor_overhead.py).
+* ``cost``: the `paper` suite's locomotion cells priced at (e)'s times, per cell and in total, on this machine
+  and (an estimate from (b)'s env rate and the assumptions named in ``cost``) on a GPU node.
 
 ``ADPO_BENCH_SCALE=small`` shrinks (c), (e) and (f) (benchmarks/paper_cells.py); ``ADPO_BENCH_DEVICE=cuda`` runs
 (c), (e) and (f) on a GPU.
@@ -38,7 +42,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from adpo_bench import registry
+from adpo_bench.cpus import allowed_cores
+from adpo_bench.harness.plan import plan
+from adpo_bench.harness.run_cell import evaluation_schedule
+from adpo_bench.harness.suite import load_suite
+
 HERE = Path(__file__).resolve().parent
+LOCOMOTION = ("hopper", "walker2d", "halfcheetah")
 REFERENCE_ITERATION_S = 58.7  # the DPPO reference code on a 2-core box (README, "Performance")
 PYTEST = [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", "-o", "addopts=", "--benchmark-only"]
 
@@ -92,7 +103,10 @@ def iteration(output: Path) -> Table:
     table = header("envs", "arm", "rollout s", "update s", "iteration s", "× the reference's 58.7 s")
     for layout, suite in (("one group, in process", plain), ("two groups in workers", overlapped(plain, output))):
         command = [sys.executable, "-m", "adpo_bench", "run", "--all", "--suite", str(suite), "--results", str(results)]
-        run([*command, "--quiet", "--leaderboards", str(output / "paper-iter-leaderboard")], output / "iteration.log")
+        # every core, as the reference's 2 threads: the harness's default would leave out the cores
+        # the previous part's load average still counts as busy
+        command += ["--threads", str(allowed_cores()), "--quiet"]
+        run([*command, "--leaderboards", str(output / "paper-iter-leaderboard")], output / "iteration.log")
         for log in sorted((results / suite.stem).rglob("iterations.jsonl")):
             rows = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
             rollout = statistics.median(r["rollout_s"] for r in rows)
@@ -119,31 +133,40 @@ def rollout(output: Path) -> Table:
 
 def update(output: Path) -> Table:
     rows = by_name(pytest_benchmark("update", output))
-    columns = ("threads", "phase", "DPPO s", "bare loop s", "bare ÷ DPPO (target ≥ 0.80)", "DPPO GFLOP/s")
+    columns = (
+        "threads",
+        "phase",
+        "DPPO s",
+        "bare loop s",
+        "bare ÷ DPPO (target ≥ 0.80)",
+        "DPPO GFLOP/s",
+        "bare, bf16 s",
+    )
     table = header(*columns)
     for threads in (1, 2):
-        prepare_dppo, prepare_bare, full_dppo, full_bare = (
-            rows[f"test_update[{phase}-{work}-{threads}]"]
+        prepare, full = (
+            {work: rows[f"test_update[{phase}-{work}-{threads}]"] for work in ("dppo", "bare", "bare-bf16")}
             for phase in ("update-prepare", "update-full")
-            for work in ("dppo", "bare")
         )
-        phases = {
-            "before the minibatches": (prepare_dppo, prepare_bare, 0.0),
-            "whole update": (full_dppo, full_bare, 0.0),
-            "minibatches (whole − before)": (full_dppo, full_bare, 1.0),
-        }
-        for phase, (dppo_row, bare_row, minus_prepare) in phases.items():
-            dppo = seconds(dppo_row) - minus_prepare * seconds(prepare_dppo)
-            bare = seconds(bare_row) - minus_prepare * seconds(prepare_bare)
-            gflop = dppo_row["extra_info"]["gflop"] - minus_prepare * prepare_dppo["extra_info"]["gflop"]
-            table.append(row(threads, phase, f"{dppo:.2f}", f"{bare:.2f}", f"{bare / dppo:.2f}", f"{gflop / dppo:.0f}"))
-    for threads in (1, 2):
-        matmul = rows[f"test_matmul[{threads}]"]
-        rate = matmul["extra_info"]["gflop"] / seconds(matmul, "min")
-        table.append(row(threads, "a bare 50,000×512 by 512×512 matmul (the ceiling)", "", "", "", f"{rate:.0f}"))
+        phases = {"before the minibatches": (prepare, 0.0), "whole update": (full, 0.0)}
+        phases["minibatches (whole − before)"] = (full, 1.0)
+        for phase, (measured, minus_prepare) in phases.items():
+            dppo, bare, bf16 = (
+                seconds(measured[work]) - minus_prepare * seconds(prepare[work])
+                for work in ("dppo", "bare", "bare-bf16")
+            )
+            gflop = measured["dppo"]["extra_info"]["gflop"] - minus_prepare * prepare["dppo"]["extra_info"]["gflop"]
+            numbers = (f"{dppo:.2f}", f"{bare:.2f}", f"{bare / dppo:.2f}", f"{gflop / dppo:.0f}", f"{bf16:.2f}")
+            table.append(row(threads, phase, *numbers))
+    for dtype in ("float32", "bfloat16"):
+        for threads in (1, 2):
+            matmul = rows[f"test_matmul[{dtype}-{threads}]"]
+            rate = matmul["extra_info"]["gflop"] / seconds(matmul, "min")
+            what = f"a bare 50,000×512 by 512×512 matmul in {dtype} (the ceiling)"
+            table.append(row(threads, what, "", "", "", f"{rate:.0f}", ""))
     one, two = seconds(rows["test_sampler[1]"]), seconds(rows["test_sampler[2]"])
     sampler = f"{one * 1e3:.1f} / {two * 1e3:.1f}"
-    table.append(row("1 / 2", "sampler, one rollout step (ms)", sampler, "", f"2 threads: {one / two:.2f}×", ""))
+    table.append(row("1 / 2", "sampler, one rollout step (ms)", sampler, "", f"2 threads: {one / two:.2f}×", "", ""))
     return table
 
 
@@ -173,7 +196,9 @@ def algorithms(output: Path) -> Table:
 
 def memory(output: Path) -> Table:
     target = output / "memory.json"
-    run([sys.executable, str(HERE / "memory.py"), "--output", str(target)], output / "memory.log")
+    # DQL holds a 10^6-transition buffer; DIPO's is as large, its iterations slower
+    command = [sys.executable, str(HERE / "memory.py"), "--cells", "dppo", "dql", "--iterations", "3"]
+    run([*command, "--output", str(target)], output / "memory.log")
     table = header(
         "cell", "replay buffer MiB", "peak RSS MiB", "RSS after the first / last iteration MiB", "growth MiB"
     )
@@ -197,6 +222,69 @@ def executors(output: Path) -> Table:
     return table
 
 
+# The GPU node of the cost model, an estimate (no GPU measured it): the network work of an iteration runs
+# GPU_NETWORK_SPEEDUP times faster than on one core here, and its env steps run at (b)'s env-alone rate on
+# each of GPU_NODE_ENV_CORES cores (the harness's env workers, `env_groups` of them).
+GPU_NETWORK_SPEEDUP = 100.0
+GPU_NODE_ENV_CORES = 8
+
+
+def cost(output: Path) -> Table:
+    """The `paper` suite's locomotion cells at (e)'s measured Hopper iteration and evaluation times:
+    per cell its training iterations and evaluations, in total the sum over its cells (one torch thread
+    each, so a 2-core box runs two at a time). With (b)'s env-alone rate it also splits each iteration
+    into env stepping and the rest (network work) and estimates the cell on a GPU node."""
+    source = output / "algorithms.json"
+    if not source.exists():
+        raise RuntimeError(f"the cost model needs (e)'s results, {source}: run the `algorithms` part first")
+    measured = {
+        (r["params"]["algorithm"], r["params"]["arm"]): r["extra_info"]
+        for r in json.loads(source.read_text())["benchmarks"]
+    }
+    env_rate = env_alone_rate(output)
+    cells = [c for c in plan(load_suite("paper")) if c.task in LOCOMOTION]
+    columns = ["cell", "iteration s", "evaluation s", "iterations + evaluations", "h per cell", "cells", "CPU-h"]
+    table = header(*columns, *(["GPU node: h per cell (estimate)"] if env_rate else []))
+    total_h = total_gpu_h = 0.0
+    total_cells = 0
+    for (algorithm, arm), info in sorted(measured.items()):
+        mine = [c for c in cells if c.algorithm == algorithm and c.arm == arm]
+        budget = mine[0].config["budget"]
+        n_iterations = budget["n_iterations"]
+        n_evaluations = len(evaluation_schedule(n_iterations, budget["eval_every"])) + 1
+        per_iteration = info["rollout_s"] + info["update_s"]
+        hours = (n_iterations * per_iteration + n_evaluations * info["eval_s"]) / 3600
+        total_h += hours * len(mine)
+        total_cells += len(mine)
+        counts = f"{n_iterations} + {n_evaluations}"
+        numbers = [f"{per_iteration:.1f}", f"{info['eval_s']:.1f}", counts, f"{hours:.1f}", str(len(mine))]
+        numbers.append(f"{hours * len(mine):.0f}")
+        if env_rate:
+            act_steps = registry.tasks.get(mine[0].task).act_steps
+            env_s = budget["n_envs"] * budget["n_steps"] * act_steps / env_rate
+            network_s = max(per_iteration - env_s, 0.0)
+            gpu_iteration = env_s / GPU_NODE_ENV_CORES + network_s / GPU_NETWORK_SPEEDUP
+            gpu_h = (n_iterations * gpu_iteration + n_evaluations * info["eval_s"] / GPU_NODE_ENV_CORES) / 3600
+            total_gpu_h += gpu_h * len(mine)
+            numbers.append(f"{gpu_h:.1f}")
+        table.append(row(f"{algorithm}-{arm}", *numbers))
+    days = total_h / 2 / 24
+    total = ["locomotion, all", "", "", "", "", str(total_cells), f"**{total_h:.0f}** ({days:.0f} days, 2 at a time)"]
+    if env_rate:
+        total.append(f"**{total_gpu_h:.0f}** GPU-node-h")
+    table.append(row(*total))
+    return table
+
+
+def env_alone_rate(output: Path) -> float | None:
+    """(b)'s env steps per second of the env alone on one core, if (b) ran into ``output``."""
+    source = output / "rollout.json"
+    if not source.exists():
+        return None
+    rows = by_name(json.loads(source.read_text())["benchmarks"])
+    return float(rows["test_rollout[env-only]"]["extra_info"]["env_steps_per_s"])
+
+
 PARTS: dict[str, tuple[str, Callable[[Path], Table]]] = {
     "iteration": ("(a) A paper-scale DPPO iteration on Hopper", iteration),
     "rollout": ("(b) The rollout against the env alone and the sampler alone (20 envs × 50 chunk steps)", rollout),
@@ -205,7 +293,12 @@ PARTS: dict[str, tuple[str, Callable[[Path], Table]]] = {
     "algorithms": ("(e) One paper-scale iteration of each algorithm", algorithms),
     "memory": ("(f) Resident memory", memory),
     "executors": ("(g) Cells per hour with 2 local workers against 1 (smoke)", executors),
+    "cost": ("The `paper` suite's locomotion cells priced at (e)'s Hopper times (one thread per cell)", cost),
 }
+
+
+def load_average() -> str:
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def main() -> None:
@@ -214,25 +307,31 @@ def main() -> None:
     parser.add_argument("--only", nargs="+", choices=list(PARTS), help="only these parts")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
-    args.output.mkdir(parents=True, exist_ok=True)
+    parts = args.output / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
     scale = os.environ.get("ADPO_BENCH_SCALE", "paper")
     device = os.environ.get("ADPO_BENCH_DEVICE", "cpu")
-    lines = [
-        "# adpo_bench benchmarks",
-        "",
-        f"`{' '.join(['python', 'benchmarks/run_all.py', *sys.argv[1:]])}` (scale {scale}, device {device}) on "
-        f"{platform.machine()} with {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M')}; "
-        f"load average before: {', '.join(f'{x:.2f}' for x in os.getloadavg())}.",
-    ]
+    command = " ".join(["python", "benchmarks/run_all.py", *sys.argv[1:]])
     for key in args.only or list(PARTS):
         title, part = PARTS[key]
-        started = time.perf_counter()
+        started, load_before = time.perf_counter(), load_average()
         table = part(args.output)
-        lines += ["", f"## {title}", "", *table, "", f"({time.perf_counter() - started:.0f} s)"]
-        (args.output / "benchmarks.md").write_text("\n".join(lines) + "\n")
-    lines += ["", f"load average after: {', '.join(f'{x:.2f}' for x in os.getloadavg())}."]
-    (args.output / "benchmarks.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+        context = (
+            f"`{command}` (scale {scale}, device {device}) on {platform.machine()} with {os.cpu_count()} CPUs, "
+            f"{time.strftime('%Y-%m-%d %H:%M')}, {time.perf_counter() - started:.0f} s; "
+            f"load average before: {load_before}, after: {load_average()}."
+        )
+        (parts / f"{key}.md").write_text("\n".join([f"## {title}", "", *table, "", context]) + "\n")
+        write_report(args.output)
+    print((args.output / "benchmarks.md").read_text())
+
+
+def write_report(output: Path) -> None:
+    """benchmarks.md: the latest table of every part that has run into ``output``, in the parts' order."""
+    tables = [output / "parts" / f"{key}.md" for key in PARTS]
+    lines = ["# adpo_bench benchmarks", ""]
+    lines += [line for table in tables if table.exists() for line in (table.read_text(), "")]
+    (output / "benchmarks.md").write_text("\n".join(lines))
 
 
 if __name__ == "__main__":

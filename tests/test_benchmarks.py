@@ -3,6 +3,8 @@ they depend on the machine)."""
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import os
 import re
 import subprocess
@@ -26,3 +28,51 @@ def test_run_all_writes_the_update_and_optimizer_tables(tmp_path: Path):
         assert re.search(rf"\| {threads} \| minibatches \(whole − before\) {numbers}", table)
     assert re.search(r"\| actor-0\.55M \| adapg-fused-omega1\.0 \| [\d.]+ \| [\d.]+ \|", table)
     assert (tmp_path / "update.json").exists() and (tmp_path / "optimizers.json").exists()
+
+
+def load_run_all():
+    spec = importlib.util.spec_from_file_location("run_all", ROOT / "benchmarks" / "run_all.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_cost_prices_every_locomotion_cell_of_paper_at_the_measured_times(tmp_path: Path):
+    run_all = load_run_all()
+    with pytest.raises(RuntimeError, match="run the `algorithms` part first"):
+        run_all.cost(tmp_path)
+    measured = [
+        {
+            "params": {"algorithm": "dppo", "arm": arm},
+            "extra_info": {"rollout_s": 20.0, "update_s": 16.0, "eval_s": 36.0},
+        }
+        for arm in ("adamw", "adapg")
+    ]
+    (tmp_path / "algorithms.json").write_text(json.dumps({"benchmarks": measured}))
+    table = "\n".join(run_all.cost(tmp_path))
+    # 900 training iterations of 36 s and 101 evaluations of 36 s: 10.01 h; 3 tasks x 5 seeds per arm
+    assert "| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 15 | 150 |" in table
+    assert "| locomotion, all |  |  |  |  | 30 | **300** (6 days, 2 at a time) |" in table
+    # with (b)'s env rate, 8,000 steps/s: 80,000 env steps are 10 s of the 36, on 8 cores 1.25 s, and the
+    # other 26 s of network work 0.26 s at the assumed speed-up of 100; the evaluations 36 / 8 s each
+    env_only = {"name": "test_rollout[env-only]", "extra_info": {"env_steps_per_s": 8000}}
+    (tmp_path / "rollout.json").write_text(json.dumps({"benchmarks": [env_only]}))
+    table = "\n".join(run_all.cost(tmp_path))
+    gpu_h = (900 * (10 / 8 + 26 / 100) + 101 * 36 / 8) / 3600
+    assert f"| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 15 | 150 | {gpu_h:.1f} |" in table
+    assert f"| **{2 * 15 * gpu_h:.0f}** GPU-node-h |" in table
+
+
+def test_the_report_keeps_the_latest_table_of_each_part(tmp_path: Path):
+    run_all = load_run_all()
+    parts = tmp_path / "parts"
+    parts.mkdir()
+    (parts / "memory.md").write_text("## (f)\n\nold memory table\n")
+    (parts / "update.md").write_text("## (c)\n\nupdate table\n")
+    run_all.write_report(tmp_path)
+    report = (tmp_path / "benchmarks.md").read_text()
+    assert report.index("update table") < report.index("old memory table")
+    (parts / "memory.md").write_text("## (f)\n\nnew memory table\n")
+    run_all.write_report(tmp_path)
+    report = (tmp_path / "benchmarks.md").read_text()
+    assert "new memory table" in report and "old memory table" not in report and "update table" in report

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 import torch
 
+from adpo_bench import cpus
 from adpo_bench.algorithms.dppo import DPPO
 from adpo_bench.cpus import allowed_cores, available_cores, rollout_threads, threads_per_cell
 from adpo_bench.executors.local import LocalExecutor
@@ -22,13 +23,30 @@ def test_available_cores_lie_within_the_affinity_mask():
     assert 1 <= available_cores() <= allowed_cores() <= len(os.sched_getaffinity(0))
 
 
-@pytest.mark.parametrize(("load", "available"), [(0.0, 4), (0.6, 3), (1.5, 2), (3.9, 1), (12.0, 1)])
+@pytest.mark.parametrize(("busy", "available"), [(0.0, 4), (0.6, 3), (1.5, 2), (3.9, 1), (12.0, 1)])
 def test_cores_that_other_jobs_keep_busy_are_not_available(
-    monkeypatch: pytest.MonkeyPatch, load: float, available: int
+    monkeypatch: pytest.MonkeyPatch, busy: float, available: int
 ):
     monkeypatch.setattr("adpo_bench.cpus.allowed_cores", lambda: 4)
-    monkeypatch.setattr(os, "getloadavg", lambda: (load, load, load))
+    monkeypatch.setattr("adpo_bench.cpus.busy_cores", lambda: busy)
     assert available_cores() == available
+    # without /proc/stat the load average stands in
+    monkeypatch.setattr("adpo_bench.cpus.busy_cores", lambda: None)
+    monkeypatch.setattr(os, "getloadavg", lambda: (busy, busy, busy))
+    assert available_cores() == available
+
+
+def test_busy_cores_are_the_cpus_busy_fractions_over_the_interval(monkeypatch: pytest.MonkeyPatch):
+    # CPU 0: 100 ticks, 25 idle (busy 0.75); CPU 1: 200 ticks, 190 idle or in iowait (0.05); CPU 2 not ours
+    samples = iter(
+        [
+            "cpu  9 9 9 9 9 9 9 9 0 0\ncpu0 10 0 10 40 0 0 0 0 0 0\ncpu1 10 0 0 100 0 0 0 0\ncpu2 0 0 0 0 0 0 0 0\n",
+            "cpu  9 9 9 9 9 9 9 9 0 0\ncpu0 60 0 35 65 0 0 0 0 5 0\ncpu1 15 0 5 250 40 0 0 0\ncpu2 0 0 0 0 0 0 0 0\n",
+        ]
+    )
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: next(samples))
+    assert cpus.busy_cores(interval_s=0.0) == pytest.approx(0.75 + 0.05)
 
 
 @pytest.mark.parametrize(("workers", "cores", "threads"), [(1, 2, 2), (2, 2, 1), (3, 2, 1), (2, 16, 8), (1, 1, 1)])

@@ -66,21 +66,21 @@ MAKERS: dict[str, DatasetMaker] = {
         "adpo_bench/hopper/medium-v0",
         "hopper",
         _mujoco_medium("hopper"),
-        "1M transitions of an SB3 SAC policy stopped at return 1200 on Hopper-v5 (needs [behaviour]; ~50 min)",
+        "1M transitions of an SB3 SAC policy stopped at return 1200 on Hopper-v5 (needs [behaviour]; ~1 h)",
     ),
     "walker2d-medium": DatasetMaker(
         "walker2d-medium",
         "adpo_bench/walker2d/medium-v0",
         "walker2d",
         _mujoco_medium("walker2d"),
-        "1M transitions of an SB3 SAC policy stopped at return 1700 on Walker2d-v5 (needs [behaviour]; ~50 min)",
+        "1M transitions of an SB3 SAC policy stopped at return 3400 on Walker2d-v5 (needs [behaviour]; ~2 h)",
     ),
     "halfcheetah-medium": DatasetMaker(
         "halfcheetah-medium",
         "adpo_bench/halfcheetah/medium-v0",
         "halfcheetah",
         _mujoco_medium("halfcheetah"),
-        "1M transitions of an SB3 SAC policy stopped at return 4000 on HalfCheetah-v5 (needs [behaviour]; ~50 min)",
+        "1M transitions of an SB3 SAC policy stopped at return 5000 on HalfCheetah-v5 (needs [behaviour]; ~1.5 h)",
     ),
     **{
         f"{task}-mh": DatasetMaker(

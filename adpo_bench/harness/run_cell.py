@@ -176,7 +176,8 @@ class CellRunner:
         self.train_envs.close()
         self.eval_envs.close()
 
-    def _evaluate(self, progress: Progress) -> dict[str, Any]:
+    def evaluate(self, progress: Progress) -> dict[str, Any]:
+        """One full episode on each eval env with the policy as it is, seeded by the cell and ``progress``."""
         torch.set_num_threads(self.rollout_threads)
         with torch.random.fork_rng(devices=[self.device] if self.device.type == "cuda" else []):
             torch.manual_seed(self.cell.seed + EVAL_SEED_OFFSET + progress.iteration)
@@ -250,7 +251,7 @@ class CellRunner:
                 progress.resumes.append({"iteration": 0, "exact": True, **_recovered(notes)})
             self.train_envs.reset(iteration_seed(self.cell.seed, 0))
             start = time.perf_counter()
-            curve, iterations = [self._evaluate(progress)], []
+            curve, iterations = [self.evaluate(progress)], []
             progress.elapsed += time.perf_counter() - start
             curve[-1].update(wall_time=progress.elapsed, env_steps_per_s=None)
             self._save(progress, curve, iterations)
@@ -299,7 +300,7 @@ class CellRunner:
             self.dir.append_iteration(row)  # a live view; a resume rewrites the rows past its checkpoint
             if progress.iteration % self.budget["eval_every"] == 0 or progress.iteration == n_iterations:
                 t3 = time.perf_counter()
-                evaluation = self._evaluate(progress)
+                evaluation = self.evaluate(progress)
                 progress.elapsed += time.perf_counter() - t3
                 bad = non_finite_value(evaluation)
                 if bad is not None:

@@ -124,6 +124,7 @@ def test_makers_are_registered() -> None:
     for task in ("hopper", "walker2d", "halfcheetah"):
         maker = MAKERS[f"{task}-medium"]
         assert (maker.dataset_id, maker.task) == (DATASET_IDS[task], task)
+        assert f"stopped at return {behaviour.MEDIUM_TARGETS[task]:.0f} " in maker.description
 
 
 def test_missing_sb3_names_the_extra(data_root: Path, monkeypatch: pytest.MonkeyPatch) -> None:
