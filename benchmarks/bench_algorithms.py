@@ -11,18 +11,23 @@ first filled to capacity with random vector steps, as it is after the first 10 (
 others) of a run's 900 iterations: DAWR's update runs its TD(λ) over the whole buffer, so its cost grows
 with the fill. Step hooks on every optimizer, DIPO's per-grad-step action optimizers included, sum
 the seconds inside ``step``. ``extra_info`` holds rollout_s, update_s, optimizer_step_s (also by
-role), optimizer_share (of the iteration), optimizer_share_of_update, optimizer_steps, the
-update's grad-step counts and eval_s, one evaluation as the cell runs it after the iteration (a full
-episode on each of the suite's eval envs; the cost model of `paper` counts them). One round each,
-on one torch thread; no checkpoint.
+role), optimizer_share (of the iteration), optimizer_share_of_update, optimizer_steps and the
+update's grad-step counts. One round each, on one torch thread; no checkpoint.
+
+``test_evaluation`` times one evaluation of the same cell as the cell runs it before its first
+iteration: the pre-trained policy through the algorithm's ``act``, a full episode on each of the
+suite's eval envs (IDQL scoring its candidates with its fresh critic). The cost model of `paper`
+counts 101 of them per cell; a fine-tuned policy's episodes are about as long where it stays near
+the pre-trained one. (Timed after an iteration instead, a replay method's actor would have stepped
+on the random buffer and fall within a few steps.)
 
     pytest benchmarks/bench_algorithms.py --benchmark-group-by=group --benchmark-columns=mean
+    pytest benchmarks/bench_algorithms.py -k test_evaluation   # the evaluations only (minutes)
     ADPO_BENCH_SCALE=small pytest benchmarks/bench_algorithms.py   # a check's size (benchmarks/paper_cells.py)
 
 The paper scale takes as long as the study's iterations do (the README's table: 58 s for DPPO and
 752 s for DIPO on one core), each test once; ``-k dppo`` and the like select. ``small`` only checks
-that everything runs. ``eval_s`` follows the iteration: a replay method's actor has then stepped on
-the random buffer and falls within a few steps, so its evaluation is shorter than in a real run.
+that everything runs.
 """
 
 from __future__ import annotations
@@ -100,13 +105,10 @@ def test_iteration(benchmark, tmp_path: Path, algorithm: str, arm: str) -> None:
         timer = StepTimer(algo)
         with timer.hooked():
             benchmark.pedantic(one_iteration, rounds=1, iterations=1)
-        t0 = time.perf_counter()
-        runner.evaluate(Progress(iteration + 1))
-        times["eval_s"] = time.perf_counter() - t0
     finally:
         runner.close()
     step_s = sum(timer.seconds.values())
-    total_s = times["rollout_s"] + times["update_s"]  # the evaluation is not part of an iteration
+    total_s = times["rollout_s"] + times["update_s"]
     benchmark.extra_info.update(
         times,
         optimizer_step_s=step_s,
@@ -118,3 +120,18 @@ def test_iteration(benchmark, tmp_path: Path, algorithm: str, arm: str) -> None:
         **{k: int(v) for k, v in metrics.items() if k.endswith("grad_steps")},
     )
     assert timer.steps > 0
+
+
+@pytest.mark.parametrize("arm", SUITE.arms)
+@pytest.mark.parametrize("algorithm", SUITE.algorithms)
+def test_evaluation(benchmark, tmp_path: Path, algorithm: str, arm: str) -> None:
+    runner = cell_runner(paper_cell(algorithm, arm=arm), tmp_path, threads=1)
+    torch.set_num_threads(runner.threads)
+    benchmark.group = f"evaluation-{algorithm}-{SCALE}"
+    record: dict[str, Any] = {}
+    try:
+        benchmark.pedantic(lambda: record.update(runner.evaluate(Progress(0))), rounds=1, iterations=1)
+    finally:
+        runner.close()
+    benchmark.extra_info.update(episodes=record["n_episodes"], episode_length_mean=record["episode_length_mean"])
+    assert record["n_episodes"] > 0

@@ -4,10 +4,12 @@ per-cell start cost.
     python benchmarks/executor_overhead.py --output /tmp/overhead       # prints a table, writes overhead.json
 
 * **Throughput**: the smoke suite's first ``--cells`` cells (in plan order: DPPO, both arms, all seeds),
-  run by the local executor with 1 worker (in this process) and with 2 (one subprocess per cell),
-  each into a fresh store; cells per hour = cells / wall time.
+  run by the local executor with 1 worker (in this process) and with 2 (one worker process per cell,
+  forked from its fork server, and the same with a fresh interpreter per cell), each into a fresh
+  store; cells per hour = cells / wall time.
 * **Start cost**: ``--start-cells`` smoke cells cut to one iteration, each run alone by each executor
-  (local in-process, local subprocess, submitit's local cluster, a local Ray instance started first);
+  (local in-process, local worker processes forked from the fork server and as fresh interpreters,
+  submitit's local cluster, a local Ray instance started first);
   a cell's start cost is the executor's wall time for it minus the time the cell itself reports
   (``wall_time_s``: its training and evaluations), i.e. process start, imports, building its envs and
   policy, scheduling and polling. An executor whose extra is missing is skipped.
@@ -45,16 +47,19 @@ def _load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def throughput(output: Path, n_cells: int, workers: int) -> dict[str, Any]:
+def throughput(output: Path, n_cells: int, workers: int, fork_server: bool = True) -> dict[str, Any]:
     suite = load_suite("smoke")
     cells = plan(suite)[:n_cells]
-    store = ResultStore(output / f"throughput-{workers}")
+    processes = "in process" if workers == 1 else "fork server" if fork_server else "fresh interpreters"
+    store = ResultStore(output / f"throughput-{workers}-{processes.replace(' ', '-')}")
+    executor = LocalExecutor(workers=workers, threads=1, fork_server=fork_server)
     start = time.perf_counter()
-    report = run_suite(suite, store, cells, cells, LocalExecutor(workers=workers, threads=1), progress=False)
+    report = run_suite(suite, store, cells, cells, executor, progress=False)
     wall = time.perf_counter() - start
     if report.failed:
         raise RuntimeError(f"cells failed: {report.failed}")
-    return {"workers": workers, "cells": len(cells), "wall_s": wall, "cells_per_hour": len(cells) / wall * 3600}
+    rate = len(cells) / wall * 3600
+    return {"workers": workers, "processes": processes, "cells": len(cells), "wall_s": wall, "cells_per_hour": rate}
 
 
 def _one_iteration_smoke(name: str) -> Any:
@@ -110,13 +115,14 @@ def main() -> None:
         "start_cost": [],
     }
     if not args.skip_throughput:
-        for workers in (1, 2):
-            result["throughput"].append(throughput(args.output, args.cells, workers))
+        for workers, fork_server in ((1, True), (2, False), (2, True)):
+            result["throughput"].append(throughput(args.output, args.cells, workers, fork_server))
             print(json.dumps(result["throughput"][-1]), flush=True)
 
     makers: dict[str, Callable[[], Any]] = {
         "local (in-process)": lambda: LocalExecutor(workers=1, threads=1),
-        "local (subprocess)": lambda: LocalExecutor(workers=2, threads=1),
+        "local (fork server)": lambda: LocalExecutor(workers=2, threads=1),
+        "local (fresh interpreter)": lambda: LocalExecutor(workers=2, threads=1, fork_server=False),
     }
     if importlib.util.find_spec("submitit"):
         from adpo_bench.executors.slurm import SubmititExecutor
@@ -145,7 +151,7 @@ def main() -> None:
     print(f"\nload average before {result['host']['load_before']}, after {result['host']['load_after']}")
     for row in result["throughput"]:
         rate = f"{row['cells_per_hour']:.0f} cells/h"
-        print(f"{row['workers']} worker(s): {row['cells']} cells in {row['wall_s']:.0f} s = {rate}")
+        print(f"{row['workers']} worker(s), {row['processes']}: {row['cells']} cells in {row['wall_s']:.0f} s = {rate}")
     for entry in result["start_cost"]:
         cost = f"median {entry['start_s_median']:.2f} s, max {entry['start_s_max']:.2f} s"
         print(f"{entry['executor']:<24} start cost per cell: {cost}")

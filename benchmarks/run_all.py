@@ -18,11 +18,13 @@ load average, is kept in ``--output``/parts, so that parts run at different time
   and the sampler at 1 and 2 threads (bench_update.py).
 * ``optimizers`` (d): ADAPG's step against fused and foreach AdamW (bench_optimizers.py).
 * ``algorithms`` (e): one paper-scale iteration of each algorithm, the optimizer step's share (bench_algorithms.py).
+* ``evaluations`` (e): one paper-scale evaluation of each cell, its pre-trained policy (bench_algorithms.py).
 * ``memory`` (f): peak resident memory of a DPPO and a DQL cell (10⁶-transition buffer), and its growth over
   3 iterations (memory.py).
-* ``executors`` (g): smoke cells per hour with 2 local workers against 1 (executor_overhead.py).
-* ``cost``: the `paper` suite's locomotion cells priced at (e)'s times, per cell and in total, on this machine
-  and (an estimate from (b)'s env rate and the assumptions named in ``cost``) on a GPU node.
+* ``executors`` (g): smoke cells per hour with 2 local workers (fork server, fresh interpreters) against 1
+  (executor_overhead.py).
+* ``cost``: the `paper` suite's locomotion cells priced at (e)'s iterations and evaluations, per cell and in
+  total, on this machine and (an estimate from (b)'s env rate and the assumptions named in ``cost``) on a GPU node.
 
 ``ADPO_BENCH_SCALE=small`` shrinks (c), (e) and (f) (benchmarks/paper_cells.py); ``ADPO_BENCH_DEVICE=cuda`` runs
 (c), (e) and (f) on a GPU.
@@ -72,9 +74,13 @@ def run(command: list[str], log: Path) -> None:
         raise RuntimeError(f"{command[2:4]} failed with exit status {result.returncode}; see {log}")
 
 
-def pytest_benchmark(name: str, output: Path) -> list[dict[str, Any]]:
+def pytest_benchmark(
+    name: str, output: Path, file: str | None = None, select: str | None = None
+) -> list[dict[str, Any]]:
+    """benchmarks/bench_{file or name}.py's benchmarks (those ``-k select`` picks), in ``output``/{name}.json."""
     target = output / f"{name}.json"
-    run([*PYTEST, str(HERE / f"bench_{name}.py"), f"--benchmark-json={target}"], output / f"{name}.log")
+    command = [*PYTEST, str(HERE / f"bench_{file or name}.py"), f"--benchmark-json={target}"]
+    run([*command, *(["-k", select] if select else [])], output / f"{name}.log")
     return json.loads(target.read_text())["benchmarks"]  # type: ignore[no-any-return]
 
 
@@ -183,7 +189,7 @@ def optimizers(output: Path) -> Table:
 
 
 def algorithms(output: Path) -> Table:
-    rows = pytest_benchmark("algorithms", output)
+    rows = pytest_benchmark("algorithms", output, select="test_iteration")
     table = header("cell", "rollout s", "update s", "iteration s", "grad steps", "optimizer step s", "its share")
     for result in rows:
         info = result["extra_info"]
@@ -191,6 +197,16 @@ def algorithms(output: Path) -> Table:
         step = info["optimizer_step_s"]
         numbers = (f"{info['rollout_s']:.1f}", f"{info['update_s']:.1f}", f"{total:.1f}", info["grad_steps"])
         table.append(row(result["name"].removeprefix("test_"), *numbers, f"{step:.2f}", f"{step / total:.1%}"))
+    return table
+
+
+def evaluations(output: Path) -> Table:
+    rows = pytest_benchmark("evaluations", output, file="algorithms", select="test_evaluation")
+    table = header("cell", "evaluation s", "episodes", "mean episode length")
+    for result in rows:
+        info = result["extra_info"]
+        numbers = (f"{seconds(result):.1f}", info["episodes"], f"{info['episode_length_mean']:.0f}")
+        table.append(row(result["name"].removeprefix("test_"), *numbers))
     return table
 
 
@@ -214,11 +230,11 @@ def executors(output: Path) -> Table:
     script = str(HERE / "executor_overhead.py")
     run([sys.executable, script, "--output", str(folder), "--skip-start-cost"], output / "executors.log")
     result = json.loads((folder / "overhead.json").read_text())
-    table = header("local workers", "smoke cells", "wall s", "cells per hour")
+    table = header("local workers", "cells run", "smoke cells", "wall s", "cells per hour", "÷ 1 worker")
+    one = result["throughput"][0]["cells_per_hour"]
     for r in result["throughput"]:
-        table.append(row(r["workers"], r["cells"], f"{r['wall_s']:.0f}", f"{r['cells_per_hour']:.0f}"))
-    one, two = (r["cells_per_hour"] for r in result["throughput"])
-    table.append(row("2 ÷ 1", "", "", f"{two / one:.2f}×"))
+        numbers = (r["cells"], f"{r['wall_s']:.0f}", f"{r['cells_per_hour']:.0f}", f"{r['cells_per_hour'] / one:.2f}×")
+        table.append(row(r["workers"], r["processes"], *numbers))
     return table
 
 
@@ -234,13 +250,8 @@ def cost(output: Path) -> Table:
     per cell its training iterations and evaluations, in total the sum over its cells (one torch thread
     each, so a 2-core box runs two at a time). With (b)'s env-alone rate it also splits each iteration
     into env stepping and the rest (network work) and estimates the cell on a GPU node."""
-    source = output / "algorithms.json"
-    if not source.exists():
-        raise RuntimeError(f"the cost model needs (e)'s results, {source}: run the `algorithms` part first")
-    measured = {
-        (r["params"]["algorithm"], r["params"]["arm"]): r["extra_info"]
-        for r in json.loads(source.read_text())["benchmarks"]
-    }
+    iterations, evaluated = by_cell(output, "algorithms"), by_cell(output, "evaluations")
+    measured = {cell: {**info, "eval_s": evaluated[cell]["seconds"]} for cell, info in iterations.items()}
     env_rate = env_alone_rate(output)
     cells = [c for c in plan(load_suite("paper")) if c.task in LOCOMOTION]
     columns = ["cell", "iteration s", "evaluation s", "iterations + evaluations", "h per cell", "cells", "CPU-h"]
@@ -276,6 +287,17 @@ def cost(output: Path) -> Table:
     return table
 
 
+def by_cell(output: Path, part: str) -> dict[tuple[str, str], dict[str, Any]]:
+    """A bench_algorithms part's results in ``output`` by (algorithm, arm): extra_info and the round's seconds."""
+    source = output / f"{part}.json"
+    if not source.exists():
+        raise RuntimeError(f"the cost model needs (e)'s results, {source}: run the `{part}` part first")
+    return {
+        (r["params"]["algorithm"], r["params"]["arm"]): {**r["extra_info"], "seconds": seconds(r)}
+        for r in json.loads(source.read_text())["benchmarks"]
+    }
+
+
 def env_alone_rate(output: Path) -> float | None:
     """(b)'s env steps per second of the env alone on one core, if (b) ran into ``output``."""
     source = output / "rollout.json"
@@ -291,6 +313,7 @@ PARTS: dict[str, tuple[str, Callable[[Path], Table]]] = {
     "update": ("(c) DPPO's update against a bare loop of the same work, 1 and 2 threads", update),
     "optimizers": ("(d) One optimizer step, ADAPG against AdamW (one thread)", optimizers),
     "algorithms": ("(e) One paper-scale iteration of each algorithm", algorithms),
+    "evaluations": ("(e) One paper-scale evaluation of each cell's pre-trained policy", evaluations),
     "memory": ("(f) Resident memory", memory),
     "executors": ("(g) Cells per hour with 2 local workers against 1 (smoke)", executors),
     "cost": ("The `paper` suite's locomotion cells priced at (e)'s Hopper times (one thread per cell)", cost),

@@ -41,14 +41,18 @@ def test_cost_prices_every_locomotion_cell_of_paper_at_the_measured_times(tmp_pa
     run_all = load_run_all()
     with pytest.raises(RuntimeError, match="run the `algorithms` part first"):
         run_all.cost(tmp_path)
-    measured = [
-        {
-            "params": {"algorithm": "dppo", "arm": arm},
-            "extra_info": {"rollout_s": 20.0, "update_s": 16.0, "eval_s": 36.0},
-        }
-        for arm in ("adamw", "adapg")
-    ]
-    (tmp_path / "algorithms.json").write_text(json.dumps({"benchmarks": measured}))
+
+    def results(extra_info: dict[str, float], seconds: float) -> str:
+        rows = [
+            {"params": {"algorithm": "dppo", "arm": arm}, "extra_info": extra_info, "stats": {"median": seconds}}
+            for arm in ("adamw", "adapg")
+        ]
+        return json.dumps({"benchmarks": rows})
+
+    (tmp_path / "algorithms.json").write_text(results({"rollout_s": 20.0, "update_s": 16.0}, 36.5))
+    with pytest.raises(RuntimeError, match="run the `evaluations` part first"):
+        run_all.cost(tmp_path)
+    (tmp_path / "evaluations.json").write_text(results({"episodes": 40, "episode_length_mean": 900}, 36.0))
     table = "\n".join(run_all.cost(tmp_path))
     # 900 training iterations of 36 s and 101 evaluations of 36 s: 10.01 h; 3 tasks x 5 seeds per arm
     assert "| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 15 | 150 |" in table

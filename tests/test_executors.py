@@ -5,13 +5,17 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from adpo_bench import registry
+from adpo_bench.cli import main
 from adpo_bench.executors.base import Job, Outcome
 from adpo_bench.executors.local import LocalExecutor
 from adpo_bench.executors.slurm import ResumableCell, SubmititExecutor
@@ -25,7 +29,8 @@ from .helpers import make_distribution, tiny_cell, without_timing
 HAS_RAY = importlib.util.find_spec("ray") is not None
 
 # An algorithm plugin for cells in other processes: DPPO that sleeps SLOW_DPPO_SECONDS per update, and,
-# armed by a file `arm-kill` beside it, kills its own process once at its third update (leaving `killed-once`).
+# armed by a file `arm-kill` beside it or by SLOW_DPPO_KILL=1, kills its own process once at its third
+# update (leaving `killed-once`).
 PLUGIN = """
 import os, signal, time
 from pathlib import Path
@@ -38,7 +43,8 @@ class SlowDPPO(DPPO):
 
     def update(self, iteration):
         time.sleep(float(os.environ.get("SLOW_DPPO_SECONDS", "0")))
-        if iteration == 2 and (HERE / "arm-kill").exists() and not (HERE / "killed-once").exists():
+        armed = (HERE / "arm-kill").exists() or os.environ.get("SLOW_DPPO_KILL") == "1"
+        if iteration == 2 and armed and not (HERE / "killed-once").exists():
             (HERE / "killed-once").write_text(str(os.getpid()))
             os.kill(os.getpid(), signal.SIGKILL)
         return super().update(iteration)
@@ -156,12 +162,60 @@ def test_execution_resources_are_checked_when_the_suite_is_read(plugin: Path, tm
         _cell(tmp_path, 2, "cpus_per_cell = 0.5")
 
 
+# --- local worker processes ----------------------------------------------------------------
+def test_local_workers_see_the_environment_of_each_run_and_a_killed_cell_resumes_to_the_same_curve(
+    plugin: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
+    """The worker processes fork from a server started with the first run; a variable set after it must
+    still reach the next cell (here it arms the plugin's kill), and the killed cell, run again, resumes
+    from its checkpoint to the curve of a cell that was never interrupted."""
+    executor = LocalExecutor(workers=2, threads=1)
+    outcomes: list[Outcome] = []
+    reference_job, reference = _cell(tmp_path / "reference", 4)
+    executor.run([reference_job], lambda j, o: outcomes.append(o))
+    monkeypatch.setenv("SLOW_DPPO_KILL", "1")
+    job, cell_dir = _cell(tmp_path / "killed", 4)
+    executor.run([job], lambda j, o: outcomes.append(o))
+    executor.run([job], lambda j, o: outcomes.append(o))
+    assert outcomes[0] == outcomes[2] == Outcome(True)
+    assert outcomes[1].error == f"killed by signal 9; see {job.path / 'run.log'}"
+    assert (plugin / "killed-once").exists()
+    assert [r["iteration"] for r in (cell_dir.summary() or {})["resumes"]] == [2]
+    _same_run(cell_dir, reference)
+    assert "done: final return" in (cell_dir.path / "run.log").read_text()
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="process groups and SIGINT are POSIX")
+def test_ctrl_c_stops_a_local_run_without_starting_the_cells_still_queued(plugin: Path, tmp_path: Path):
+    """SIGINT to the terminal's process group, as Ctrl-C sends it, while 2 workers run the first 2 of 4
+    cells: the command exits with 130, the 2 queued cells never start, and a second run finishes all 4."""
+    suite = tmp_path / "suite.toml"
+    suite.write_text(SUITE.format(n_iterations=4, execution="").replace("seeds = [0]", "seeds = [0, 1, 2, 3]"))
+    results = tmp_path / "results"
+    command = [sys.executable, "-m", "adpo_bench", "run", "--all", "--suite", str(suite), "--results", str(results)]
+    command += ["--workers", "2", "--threads", "1", "--quiet", "--no-leaderboard"]
+    env = {**os.environ, "SLOW_DPPO_SECONDS": "1"}
+    proc = subprocess.Popen(command, env=env, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(results.rglob("iterations.jsonl"))) < 2 and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()[0]
+    os.killpg(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    cells = [cell_dir for _, cell_dir in ResultStore(results).planned_cells("exec")]
+    assert sorted(c.status() for c in cells) == ["partial", "partial", "pending", "pending"], out
+    assert not any(c.failed_json.exists() for c in cells)
+    assert main(["run", "--all", "--suite", str(suite), "--results", str(results), "--quiet", "--no-leaderboard"]) == 0
+    assert all(c.status() == DONE for c in cells)
+
+
 # --- the cell lock, on every executor ------------------------------------------------------
 @pytest.mark.parametrize(
     "make",
     [
         pytest.param(lambda tmp: LocalExecutor(1), id="local-in-process"),
-        pytest.param(lambda tmp: LocalExecutor(2), id="local-subprocess"),
+        pytest.param(lambda tmp: LocalExecutor(2), id="local-worker-processes"),
         pytest.param(lambda tmp: SubmititExecutor(1, 1, folder=tmp / "s", cluster="debug"), id="submitit-debug"),
         pytest.param(lambda tmp: SubmititExecutor(1, 1, folder=tmp / "s", cluster="local"), id="submitit-local"),
     ],

@@ -420,7 +420,7 @@ def test_a_cell_held_by_another_process_is_running_elsewhere_not_failed(tmp_path
     args = ["--suite", str(suite), "--results", str(tmp_path / "results"), "--optimizer", "adamw", "--seeds", "0"]
     with cell_dir.lock():  # flock conflicts across open file descriptions, even within one process
         assert run_in_process(cell_dir.path).busy
-        assert LocalExecutor(workers=2)._subprocess(Job(cell.label, cell_dir.path)).busy
+        assert LocalExecutor(workers=2).run_job(Job(cell.label, cell_dir.path)).busy
         assert main(["run", *args, "--quiet", "--no-leaderboard"]) == 0
         out = capsys.readouterr().out
     assert "failed 0, skipped 1 running elsewhere" in out

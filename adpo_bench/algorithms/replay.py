@@ -88,8 +88,11 @@ class ReplayBuffer:
         return {k: v[order.to(v.device)] for k, v in self.data.items()}
 
     def state_dict(self) -> dict[str, Any]:
-        """The filled rows as they lie in memory, with the write position: sampling resumes identically."""
-        return {"rows": {k: v[: self.size] for k, v in self.data.items()}, "size": self.size, "position": self.position}
+        """The filled rows as they lie in memory, with the write position: sampling resumes identically.
+        The rows are copied out while the buffer is filling: torch.save writes a slice's whole storage."""
+        filling = self.size < self.capacity
+        rows = {k: v[: self.size].clone() if filling else v for k, v in self.data.items()}
+        return {"rows": rows, "size": self.size, "position": self.position}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         size = int(state["size"])

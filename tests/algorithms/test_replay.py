@@ -64,3 +64,19 @@ def test_write_overwrites_only_the_given_transitions():
     assert (actions[written] == -5.0).all()
     assert torch.equal(actions[~written][:, 0, 0], torch.tensor([0.0, 1.0, 1.0, 2.0]))  # the rest as added
     assert torch.equal(buffer.gather(steps, envs)["obs"], torch.tensor([[0.0] * 3, [2.0] * 3]))  # obs untouched
+
+
+def test_a_checkpoint_of_a_filling_buffer_holds_its_filled_rows_not_its_capacity():
+    """torch.save writes a slice's whole storage: a 10,000-step buffer with 10 steps in it must not save 10,000."""
+    buffer = ReplayBuffer(10_000, 2, 3, (4, 2))
+    for i in range(10):
+        buffer.add(_step(i))
+    saved = io.BytesIO()
+    torch.save(buffer.state_dict(), saved)
+    full_rows = sum(v.numel() * v.element_size() for v in buffer.data.values())
+    assert len(saved.getvalue()) < full_rows / 100
+    saved.seek(0)
+    restored = ReplayBuffer(10_000, 2, 3, (4, 2))
+    restored.load_state_dict(torch.load(saved, weights_only=True))
+    for key in buffer.data:
+        assert torch.equal(buffer.data[key], restored.data[key]), key
