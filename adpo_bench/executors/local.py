@@ -46,6 +46,11 @@ def worker_context() -> BaseContext | None:
     return context
 
 
+def cell_run_arguments(path: str, threads: int) -> list[str]:
+    """``adpo-bench``'s arguments that run one prepared cell, in whichever process runs it."""
+    return ["cell", "run", path, "--threads", str(threads)]
+
+
 def run_forked_cell(path: str, threads: int, environ: dict[str, str]) -> None:
     """A worker process's body: ``adpo-bench cell run`` on ``path``, in the starting process's
     environment (the server's is from when it started), stdout and stderr appended to run.log."""
@@ -62,7 +67,7 @@ def run_forked_cell(path: str, threads: int, environ: dict[str, str]) -> None:
     os.dup2(log, 1)
     os.dup2(log, 2)
     os.close(log)
-    sys.exit(main(["cell", "run", path, "--threads", str(threads)]))
+    sys.exit(main(cell_run_arguments(path, threads)))
 
 
 class LocalExecutor:
@@ -97,7 +102,7 @@ class LocalExecutor:
         """One cell in a worker process of its own; its outcome from the process's exit status."""
         path = str(Path(job.path).resolve())
         if self.context is None:
-            command = [sys.executable, "-m", "adpo_bench", "cell", "run", path, "--threads", str(self.threads)]
+            command = [sys.executable, "-m", "adpo_bench", *cell_run_arguments(path, self.threads)]
             with open(Path(path) / "run.log", "ab") as log:
                 status = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, check=False).returncode
         else:

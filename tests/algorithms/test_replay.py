@@ -22,6 +22,16 @@ def _step(i: int, n_envs: int = 2) -> Transition:
     )
 
 
+def _round_trip(buffer: ReplayBuffer) -> tuple[ReplayBuffer, int]:
+    """A fresh buffer of the same shape loaded from ``buffer``'s checkpoint, and that checkpoint's size in bytes."""
+    saved = io.BytesIO()
+    torch.save(buffer.state_dict(), saved)
+    saved.seek(0)
+    restored = ReplayBuffer(buffer.capacity, buffer.n_envs, 3, (4, 2))
+    restored.load_state_dict(torch.load(saved, weights_only=True))
+    return restored, len(saved.getvalue())
+
+
 def test_wraps_and_keeps_time_order():
     buffer = ReplayBuffer(3, 2, 3, (4, 2), reward_scale=0.5)
     for i in range(5):
@@ -36,11 +46,7 @@ def test_checkpoint_round_trip_after_wrapping_samples_identically():
     buffer = ReplayBuffer(4, 2, 3, (4, 2))
     for i in range(6):
         buffer.add(_step(i))
-    saved = io.BytesIO()
-    torch.save(buffer.state_dict(), saved)
-    saved.seek(0)
-    restored = ReplayBuffer(4, 2, 3, (4, 2))
-    restored.load_state_dict(torch.load(saved, weights_only=True))
+    restored, _ = _round_trip(buffer)
     for b in (buffer, restored):
         b.add(_step(6))
     torch.manual_seed(0)
@@ -71,12 +77,8 @@ def test_a_checkpoint_of_a_filling_buffer_holds_its_filled_rows_not_its_capacity
     buffer = ReplayBuffer(10_000, 2, 3, (4, 2))
     for i in range(10):
         buffer.add(_step(i))
-    saved = io.BytesIO()
-    torch.save(buffer.state_dict(), saved)
+    restored, saved_bytes = _round_trip(buffer)
     full_rows = sum(v.numel() * v.element_size() for v in buffer.data.values())
-    assert len(saved.getvalue()) < full_rows / 100
-    saved.seek(0)
-    restored = ReplayBuffer(10_000, 2, 3, (4, 2))
-    restored.load_state_dict(torch.load(saved, weights_only=True))
+    assert saved_bytes < full_rows / 100
     for key in buffer.data:
         assert torch.equal(buffer.data[key], restored.data[key]), key
