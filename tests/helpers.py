@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import re
 import signal
@@ -187,3 +188,11 @@ def readme_pretrained_success(task: str, table: str) -> float:
     row = re.search(rf"^\| {task} \|.*\| \*\*(\d+) %\*\* \|$", README.read_text(), re.MULTILINE)
     assert row, f"README.md: no pre-trained success for {task} in its {table} checkpoint table"
     return int(row[1]) / 100
+
+
+def assert_success_rate_matches(measured: float, readme: float, episodes: int) -> None:
+    """``measured`` over ``episodes`` is the README's rate as a rerun on another CPU kind can reproduce it: there the
+    episodes drift apart in floating point, so the two rates are two samples and may differ by 3 standard errors
+    of their difference (and by one episode on any machine)."""
+    tolerance = max(1 / episodes + 1e-3, 3 * math.sqrt(2 * readme * (1 - readme) / episodes))
+    assert abs(measured - readme) <= tolerance, (measured, readme, tolerance)

@@ -257,6 +257,9 @@ HUGE_LR = TINY_SUITE.replace("batch_size = 40", "batch_size = 40\nactor_lr = 1e6
 
 
 def test_dppo_at_a_huge_learning_rate_diverges_as_a_recorded_outcome(tmp_path: Path, capsys):
+    # Which iteration first turns non-finite, and in which quantity, depends on the CPU's floating-point path
+    # (iteration 2 in train_return_mean on one Intel Xeon, 1 in pg_loss on an AMD EPYC): only what follows
+    # from the divergence itself is asserted.
     suite = write_suite(tmp_path, n_iterations=4, text=HUGE_LR)
     results, boards = tmp_path / "r", tmp_path / "boards"
     args = ["--suite", str(suite), "--optimizer", "adamw", "--seeds", "0", "--results", str(results), "--quiet"]
@@ -266,33 +269,36 @@ def test_dppo_at_a_huge_learning_rate_diverges_as_a_recorded_outcome(tmp_path: P
     (record, cell_dir), *_ = [c for c in ResultStore(results).planned_cells("tiny") if c[0]["arm"] == "adamw"]
     assert cell_dir.status() == DIVERGED
     divergence = cell_dir.divergence()
-    assert divergence["iteration"] == 2 and divergence["quantity"] == "train_return_mean"
-    assert divergence["unevaluated"] == [[2, 640], [4, 1280]]
+    at = divergence["iteration"]
+    assert 1 <= at <= 4 and divergence["value"] in ("nan", "inf", "-inf")
+    assert divergence["last_evaluation"] == max(i for i in (0, 2, 4) if i < at)  # evaluations every 2 iterations
+    assert divergence["unevaluated"] == [[i, 320 * i] for i in (2, 4) if i >= at]  # 8 envs x 40 steps each
     assert not cell_dir.checkpoint_pt.exists() and not cell_dir.previous_pt.exists()
 
     def refuse(constant: str) -> None:
         raise AssertionError(f"a stored number is {constant}")
 
     for path in (cell_dir.curve_jsonl, cell_dir.iterations_jsonl):  # every stored number is finite JSON
-        for line in path.read_text().splitlines():
+        for line in path.read_text().splitlines() if path.exists() else []:
             json.loads(line, parse_constant=refuse)
-    assert [r["iteration"] for r in cell_dir.iterations()] == [1]
+    assert [r["iteration"] for r in cell_dir.iterations()] == list(range(1, at))
+    assert [r["iteration"] for r in cell_dir.curve()] == [i for i in (0, 2, 4) if i < at]
 
     assert main(["status", "--results", str(results), "--suite", "tiny"]) == 0
     assert "diverged" in capsys.readouterr().out
     with open(boards / "tiny" / "scores.csv") as fh:
         (row,) = list(csv.DictReader(fh))
-    assert row["outcome"] == "diverged" and row["diverged_at"] == "2"
-    assert float(row["final"]) == 0.0  # both planned evaluations after the divergence score the floor
+    assert row["outcome"] == "diverged" and row["diverged_at"] == str(at)
+    assert float(row["final"]) == 0.0  # the last planned evaluation, after the divergence, scores the floor
     assert float(row["pretrained"]) > 0.3
     readme = (boards / "tiny" / "README.md").read_text()
-    assert "## Diverged cells" in readme and "train_return_mean = nan" in readme
+    assert "## Diverged cells" in readme and f"{divergence['quantity']} = {divergence['value']}" in readme
 
     assert main(["run", *args, "--rerun-failed", "--no-leaderboard"]) == 0
     assert "skipped 1 diverged" in capsys.readouterr().out
     assert main(["run", *args, "--rerun-done", "--no-leaderboard"]) == 0
     assert "ran 1 (1 diverged)" in capsys.readouterr().out
-    assert cell_dir.divergence() == divergence
+    assert cell_dir.divergence() == divergence  # the same machine diverges the same way again
 
 
 def test_a_diverged_cell_scores_the_floor_at_every_evaluation_it_never_made(tmp_path: Path):

@@ -8,7 +8,12 @@ import pytest
 from adpo_bench.harness.evaluate import evaluate_checkpoint
 from adpo_bench.tasks.fetch import TASKS
 
-from ..helpers import assert_shipped_checkpoint_acts, evaluate_as_the_cli_does, readme_pretrained_success
+from ..helpers import (
+    assert_shipped_checkpoint_acts,
+    assert_success_rate_matches,
+    evaluate_as_the_cli_does,
+    readme_pretrained_success,
+)
 
 pytest.importorskip("gymnasium_robotics")
 
@@ -28,4 +33,4 @@ def test_the_pick_and_place_checkpoint_succeeds_in_some_of_a_few_episodes():
 def test_the_readmes_pretrained_success_over_50_episodes(task: str):
     result = evaluate_as_the_cli_does(f"{task}-expert-bc", 50)
     assert result["episodes"] == 50
-    assert result["success_rate"] == pytest.approx(readme_pretrained_success(task, "Fetch"), abs=0.021)
+    assert_success_rate_matches(result["success_rate"], readme_pretrained_success(task, "Fetch"), result["episodes"])

@@ -52,10 +52,11 @@ def test_a_few_episodes_score_near_the_readmes_pretrained_return(name: str):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_the_readmes_pretrained_return_over_20_episodes(name: str):
-    # the README's command, in process with its one torch thread; on the box the README was measured on
-    # it reproduces the figures to 0.1
+    # the README's command, in process with its one torch thread. On the box the README was measured on it
+    # reproduces the figures to 0.1; on another CPU kind the episodes drift apart in floating point, so the
+    # two means are two samples of the policy's return: their difference lies within 3 of its standard errors
     mean, std = readme_pretrained_return(name)
     result = evaluate_as_the_cli_does(f"{name}-medium-bc", README_EPISODES)
     assert result["episodes"] == README_EPISODES
-    assert abs(result["return_mean"] - mean) <= std / math.sqrt(README_EPISODES), (result["return_mean"], mean)
-    assert abs(result["return_std"] - std) <= 0.25 * std, (result["return_std"], std)
+    assert abs(result["return_mean"] - mean) <= 3 * std * math.sqrt(2 / README_EPISODES), (result["return_mean"], mean)
+    assert abs(result["return_std"] - std) <= 0.5 * std, (result["return_std"], std)

@@ -9,7 +9,12 @@ from adpo_bench import registry
 from adpo_bench.harness.evaluate import evaluate_checkpoint
 from adpo_bench.tasks.robomimic import TASKS
 
-from ..helpers import assert_shipped_checkpoint_acts, evaluate_as_the_cli_does, readme_pretrained_success
+from ..helpers import (
+    assert_shipped_checkpoint_acts,
+    assert_success_rate_matches,
+    evaluate_as_the_cli_does,
+    readme_pretrained_success,
+)
 
 pytest.importorskip("robosuite")
 
@@ -34,4 +39,5 @@ def test_the_lift_checkpoint_succeeds_in_some_of_a_few_episodes():
 def test_the_readmes_pretrained_success_over_50_episodes(name: str):
     result = evaluate_as_the_cli_does(f"{name}-mh-bc", README_EPISODES)
     assert result["episodes"] == README_EPISODES
-    assert result["success_rate"] == pytest.approx(readme_pretrained_success(name, "manipulation"), abs=0.021)
+    readme = readme_pretrained_success(name, "manipulation")
+    assert_success_rate_matches(result["success_rate"], readme, result["episodes"])
