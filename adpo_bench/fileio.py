@@ -7,6 +7,7 @@ which readers drop).
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
 import os
@@ -15,8 +16,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-# what atomic_write_bytes leaves behind when its process is killed mid-write
-TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?P<pid>[0-9]+)\.tmp")
+# what atomic_write_bytes leaves behind when its process is killed mid-write (see temporary_name)
+TEMPORARY = re.compile(r"\.(?P<name>.+)\.(?P<pid>[1-9][0-9]*)\.tmp")
+PID_LIMIT = 1 << 22  # Linux's largest pid_max: a larger number is no process id this project wrote
 
 
 class CorruptFile(ValueError):
@@ -39,10 +41,17 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+def temporary_name(name: str, pid: int) -> str:
+    """The name :func:`atomic_write_bytes` writes ``name``'s new content under before renaming it."""
+    return f".{name}.{pid}.tmp"
+
+
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Replace ``path`` with ``data`` all at once; first removes what killed writers of ``path`` left."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    remove_stale_temporaries(path.parent, of=path.name)
+    tmp = path.with_name(temporary_name(path.name, os.getpid()))
     try:
         with open(tmp, "wb") as fh:
             fh.write(data)
@@ -55,7 +64,8 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` runs on this machine (this process counts)."""
     if pid == os.getpid():
         return True
     try:
@@ -67,15 +77,19 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def remove_stale_temporaries(folder: str | Path) -> list[Path]:
-    """Delete ``.<name>.<pid>.tmp`` files in ``folder`` whose writing process is gone; returns them."""
+def remove_stale_temporaries(folder: str | Path, of: str | None = None) -> list[Path]:
+    """Delete ``.<name>.<pid>.tmp`` files in ``folder`` whose writing process is gone (only those of the file
+    ``of`` when it is given); returns them. A name of any other form, or a folder, is never touched."""
     folder = Path(folder)
     if not folder.is_dir():
         return []
     removed = []
-    for path in sorted(folder.iterdir()):
+    candidates = folder.glob(glob.escape(f".{of}.") + "*.tmp") if of is not None else folder.iterdir()
+    for path in sorted(candidates):
         match = TEMPORARY.fullmatch(path.name)
-        if match is None or not path.is_file() or _pid_alive(int(match["pid"])):
+        if match is None or (of is not None and match["name"] != of) or int(match["pid"]) > PID_LIMIT:
+            continue
+        if path.is_symlink() or not path.is_file() or pid_alive(int(match["pid"])):
             continue
         path.unlink(missing_ok=True)
         removed.append(path)

@@ -31,7 +31,9 @@ import contextlib
 import fcntl
 import hashlib
 import io
+import json
 import os
+import re
 import socket
 import sys
 import time
@@ -46,6 +48,7 @@ from adpo_bench.fileio import (
     append_jsonl,
     atomic_write_bytes,
     atomic_write_json,
+    pid_alive,
     read_jsonl,
     read_record,
     sync_jsonl,
@@ -58,6 +61,8 @@ FINISHED = (DONE, DIVERGED)
 # A resume checkpoint is torch.save's bytes followed by this tag and their sha256 in hex.
 SEAL_TAG = b"\n#adpo-bench checkpoint sha256 "
 SEAL_LENGTH = len(SEAL_TAG) + 64 + 1
+# the line a cell's lock holder writes into .lock (CellDir.lock)
+HOLDER = re.compile(r"(?P<host>\S+) pid (?P<pid>[1-9][0-9]{0,8}) since \S+\n")
 PLAN_KEYS: dict[str, type] = {
     "suite": str,
     "baseline": str,
@@ -121,8 +126,30 @@ class CellDir:
 
     # --- status ----------------------------------------------------------------------------
     def is_locked(self) -> bool:
-        if not self.lock_file.exists():
+        """Whether a process holds this cell's lock, tested without taking it.
+
+        Trying the flock, even without blocking and for an instant, holds it for that instant: a process
+        starting the cell then fails to lock it and skips it as running elsewhere. So the holder's own line
+        is read instead (:meth:`lock` writes ``<host> pid <pid> since <time>`` once it holds the lock and
+        empties the file before it lets go): an empty file, or one naming a process of this host that is
+        gone (killed before it could empty it), means free. A holder on another host (a shared filesystem)
+        cannot be looked up from here, nor can a line caught half-written: only for those is the flock
+        tried. The probe only informs: whoever then runs the cell still has to take the lock.
+        """
+        try:
+            text = self.lock_file.read_text(encoding="utf-8", errors="replace")
+        except FileNotFoundError:
             return False
+        except OSError as exc:
+            raise self._unusable_lock(exc) from None
+        if not text:
+            return False
+        holder = HOLDER.fullmatch(text)
+        if holder is not None and holder["host"] == socket.gethostname():
+            return pid_alive(int(holder["pid"]))
+        return self._flock_held()
+
+    def _flock_held(self) -> bool:
         with open(self.lock_file, "a+") as fh:
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -130,6 +157,12 @@ class CellDir:
                 return True
             fcntl.flock(fh, fcntl.LOCK_UN)
         return False
+
+    def _unusable_lock(self, exc: OSError) -> CorruptFile:
+        return CorruptFile(
+            f"{self.lock_file} cannot serve as the cell's lock file ({exc.strerror}); remove it "
+            "(`adpo-bench run` recreates it), nothing in the cell was changed"
+        )
 
     def status(self) -> str:
         if self.summary_json.exists():
@@ -144,9 +177,16 @@ class CellDir:
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[None]:
-        """Exclusive right to run this cell; released by the OS even on kill -9."""
+        """Exclusive right to run this cell; released by the OS even on kill -9.
+
+        :class:`CellBusy` when another process holds it, :class:`CorruptFile` when ``.lock`` cannot be
+        opened as a file (a folder of that name, say)."""
         self.path.mkdir(parents=True, exist_ok=True)
-        with open(self.lock_file, "a+") as fh:
+        try:
+            fh = open(self.lock_file, "a+", encoding="utf-8")
+        except OSError as exc:
+            raise self._unusable_lock(exc) from None
+        with fh:
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -158,6 +198,8 @@ class CellDir:
             try:
                 yield
             finally:
+                fh.truncate(0)  # is_locked reads an empty file as free
+                fh.flush()
                 fcntl.flock(fh, fcntl.LOCK_UN)
 
     # --- records ---------------------------------------------------------------------------
@@ -168,7 +210,34 @@ class CellDir:
         return read_record(self.cell_json, f"restore it, or delete the folder {self.path} to run the cell afresh")
 
     def curve(self) -> list[dict[str, Any]]:
-        return read_jsonl(self.curve_jsonl)
+        """The cell's evaluations. A running cell's last row may be torn by a kill and is dropped; a finished
+        cell's curve must be whole: :class:`CorruptFile`, naming the cell, when it is missing, holds a row
+        that is not JSON, or holds fewer or more rows than its summary counts."""
+        if not self.summary_json.exists():
+            return read_jsonl(self.curve_jsonl)
+        remedy = f"restore it from a copy, or delete the folder {self.path} to run the cell afresh"
+        where = f"cell {self.path} is finished but its curve.jsonl"
+        try:
+            text = self.curve_jsonl.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise CorruptFile(f"{where} is missing; {remedy}") from None
+        except UnicodeDecodeError:
+            raise CorruptFile(f"{where} is not UTF-8 text; {remedy}") from None
+        rows = []
+        for number, line in enumerate(text.splitlines(), start=1):
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                row = None
+            if not isinstance(row, dict):
+                raise CorruptFile(f"{where} has a torn or garbage row at line {number}; {remedy}")
+            rows.append(row)
+        if not text.endswith("\n"):
+            raise CorruptFile(f"{where} is torn (its last row has no line end); {remedy}")
+        expected = (self.summary() or {}).get("n_evaluations")
+        if isinstance(expected, int) and expected != len(rows):
+            raise CorruptFile(f"{where} holds {len(rows)} evaluations, its summary {expected}; {remedy}")
+        return rows
 
     def iterations(self) -> list[dict[str, Any]]:
         return read_jsonl(self.iterations_jsonl)
@@ -248,11 +317,19 @@ class CellDir:
         for path in (self.curve_jsonl, self.iterations_jsonl, self.checkpoint_pt, self.previous_pt):
             path.unlink(missing_ok=True)
 
-    def clear_outcome(self) -> None:
-        """Forget a finished cell's outcome and logs, so that it runs again from scratch."""
-        for path in (self.summary_json, self.diverged_json, self.failed_json):
-            path.unlink(missing_ok=True)
-        self.reset_logs()
+    def clear_outcome(self) -> bool:
+        """Forget a finished cell's outcome and logs, so that it runs again from scratch: only while holding
+        the cell's lock, so that nothing a process running the cell wrote is deleted. False, with nothing
+        cleared, when another process holds it (that process runs the cell); :class:`CorruptFile` when the
+        lock cannot be taken at all."""
+        try:
+            with self.lock():
+                for path in (self.summary_json, self.diverged_json, self.failed_json):
+                    path.unlink(missing_ok=True)
+                self.reset_logs()
+        except CellBusy:
+            return False
+        return True
 
     def mark_done(self, summary: dict[str, Any], keep_checkpoint: bool = False) -> None:
         atomic_write_json(self.summary_json, summary)
