@@ -75,6 +75,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         list_suites()
         return 0
     from adpo_bench import registry
+    from adpo_bench.registry import LOCAL
     from adpo_bench.report.study import TASKS as STUDY_TASKS
 
     kinds = [args.kind] if args.kind else list(registry.ALL)
@@ -90,6 +91,8 @@ def cmd_list(args: argparse.Namespace) -> int:
                 note = f"  [unavailable here: {missing}]" if missing else ""
                 note += "" if name in STUDY_TASKS else "  [beyond the study]"
             print(f"  {name:<24} ({origin}){note}")
+        if reg.local_problem():
+            print(f"  [{LOCAL} entries unusable: {reg.local_problem()}]")
     if not args.kind:
         list_suites()
     return 0

@@ -162,6 +162,11 @@ class Registry(Generic[T]):
             raise RegistryError(f"{self.kind} plugin {name!r} from distribution {entry.distribution!r} {entry.error}")
         return entry.obj  # type: ignore[no-any-return]
 
+    def local_problem(self) -> str | None:
+        """Why this machine's own entries (the local checkpoint manifest) could not be read, if they could not."""
+        self._scan()
+        return self._local_problem
+
     def problems(self) -> dict[str, str]:
         """Every name that cannot be used, with why; loads all entries to find out."""
         out: dict[str, str] = {}

@@ -84,3 +84,71 @@ def test_an_unreadable_local_manifest_hides_nothing_a_package_registers(checkpoi
     assert registry.checkpoints.get("reach-medium-bc").task == "reach"
     with pytest.raises(registry.RegistryError, match="not valid TOML"):
         registry.checkpoints.get("mine")
+
+
+# --- the manifest: written as TOML under a lock, its names checked, a broken one reported -----------------
+def _stage(name: str) -> Path:
+    staged = local.staging_path(name)
+    staged.parent.mkdir(parents=True, exist_ok=True)
+    staged.write_bytes(name.encode())
+    return staged
+
+
+def test_the_manifest_is_toml_whatever_characters_its_values_hold(checkpoint_folder: Path):
+    rebuild = "adpo-bench pretrain reach --register mine --note 'caf\u00e9 \U0001f600 \"q\" \\ \t'"
+    local.register("mine", _stage("mine"), task="reach", dataset="reach-medium \U00010348", rebuild=rebuild)
+    entry = local.read_manifest()["mine"]
+    assert entry["rebuild"] == rebuild and entry["dataset"] == "reach-medium \U00010348"
+    assert (checkpoint_folder / "manifest.toml").read_text(encoding="utf-8").startswith("# Checkpoints pre-trained")
+
+
+def test_two_registrations_at_once_keep_both_entries(checkpoint_folder: Path, monkeypatch: pytest.MonkeyPatch):
+    import subprocess
+    import sys
+    import time
+
+    staged = _stage("second")
+    other = (
+        "from pathlib import Path\nfrom adpo_bench.checkpoints import local\nprint('ready', flush=True)\n"
+        f"local.register('second', Path({str(staged)!r}), task='reach', dataset='d', rebuild='r')\n"
+    )
+    read = local.read_manifest
+
+    def read_while_another_registers() -> dict:
+        entries = read()
+        if proc.stdout is not None and proc.stdout.readline() == "ready\n":
+            time.sleep(0.5)  # the other registration runs now, unless this one holds the manifest
+        return entries
+
+    proc = subprocess.Popen([sys.executable, "-c", other], stdout=subprocess.PIPE, text=True)
+    monkeypatch.setattr(local, "read_manifest", read_while_another_registers)
+    local.register("first", _stage("first"), task="reach", dataset="d", rebuild="r")
+    monkeypatch.setattr(local, "read_manifest", read)
+    assert proc.wait(timeout=60) == 0
+    assert sorted(local.read_manifest()) == ["first", "second"]
+
+
+@pytest.mark.parametrize(
+    "text, reason",
+    [
+        ('["bad name/../x"]\ntask = "reach"\n', "checkpoint name 'bad name/../x' is not a valid name"),
+        ("[broken\n", "is malformed (not valid TOML"),
+        ('mine = "not a table"\n', "'mine' is not a table"),
+        (b"[mine]\ntask = '\xff'\n", "is malformed (not UTF-8 text)"),
+    ],
+    ids=["bad-name", "not-toml", "not-a-table", "not-utf8"],
+)
+def test_a_malformed_manifest_is_one_line_in_list_and_its_names_refused(checkpoint_folder: Path, capsys, text, reason):
+    checkpoint_folder.mkdir()
+    path = checkpoint_folder / "manifest.toml"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+    registry.checkpoints.refresh()
+    assert main(["list", "checkpoints"]) == 0
+    out = capsys.readouterr().out
+    assert "reach-medium-bc" in out  # the packages' checkpoints are all still there
+    (line,) = [line for line in out.splitlines() if str(path) in line]
+    assert line.startswith("  [<local> entries unusable: ") and reason in line
+    assert "bad name" not in out.replace(line, "")
+    assert main(["evaluate", "bad name/../x", "--episodes", "1"]) == 2
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert err.startswith("adpo-bench: error: unknown checkpoint 'bad name/../x'") and reason in err

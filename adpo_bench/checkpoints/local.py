@@ -9,19 +9,23 @@ manifest entry's file must lie inside the folder.
 
 from __future__ import annotations
 
-import json
+import contextlib
+import fcntl
 import os
 import tomllib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from adpo_bench.fileio import CorruptFile, atomic_write_bytes, file_sha256
-from adpo_bench.names import PathEscape, inside
+from adpo_bench.names import InvalidName, PathEscape, check_name, inside
 from adpo_bench.specs import CheckpointSpec
 
 CHECKPOINTS_ENV = "ADPO_BENCH_CHECKPOINTS"
 KEYS = ("task", "file", "sha256", "dataset", "rebuild")
+HEADER = "# Checkpoints pre-trained on this machine (adpo-bench pretrain --register); read by the registry.\n\n"
 
 
 class LocalCheckpointError(CorruptFile):
@@ -38,13 +42,24 @@ def manifest_path() -> Path:
 
 
 def read_manifest() -> dict[str, dict[str, Any]]:
+    """The manifest's entries by name; :class:`LocalCheckpointError` (one line) when it is not TOML, or an entry
+    is not a table or its name is not a valid name (every entry's name is a file name and a registry name)."""
     path = manifest_path()
     if not path.exists():
         return {}
     try:
-        return tomllib.loads(path.read_text())
+        manifest = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise LocalCheckpointError(f"{path} is not valid TOML ({exc}); fix or remove it") from None
+        reason = "not UTF-8 text" if isinstance(exc, UnicodeDecodeError) else f"not valid TOML: {exc}"
+        raise LocalCheckpointError(f"{path} is malformed ({reason}); fix or remove it") from None
+    for name, entry in manifest.items():
+        try:
+            check_name(name, "checkpoint name", f"{path}")
+        except InvalidName as exc:
+            raise LocalCheckpointError(f"{exc}; rename or remove that entry") from None
+        if not isinstance(entry, dict):
+            raise LocalCheckpointError(f"{path}: {name!r} is not a table; fix or remove it")
+    return manifest
 
 
 def spec(name: str, entry: dict[str, Any]) -> CheckpointSpec:
@@ -72,32 +87,35 @@ def entries() -> Iterator[tuple[str, str, Any]]:
         yield name, f"{manifest_path()} [{name}]", lambda name=name, entry=entry: spec(name, entry)
 
 
-def _toml_string(value: str) -> str:
-    return json.dumps(value)  # a JSON string is a TOML basic string for the characters used here
-
-
 def staging_path(name: str) -> Path:
     """Where ``pretrain --register`` writes the file before :func:`register` moves it into place."""
     return inside(folder(), f"{name}.{os.getpid()}.staging").with_suffix(".safetensors")
 
 
+@contextlib.contextmanager
+def _manifest_lock() -> Iterator[None]:
+    """Held while the manifest is read, changed and written, so that two registrations keep both entries.
+    The folder itself is locked: the manifest is replaced by each write, and a lock file would be one more
+    file in the user's folder."""
+    folder().mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder(), os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing the last descriptor lets go of the lock
+
+
 def register(name: str, staged: Path, *, task: str, dataset: str, rebuild: str) -> CheckpointSpec:
     """Move ``staged`` (the file :func:`staging_path` named) into the folder as ``<name>.safetensors`` and
     record it in the manifest."""
+    check_name(name, "checkpoint name", "--register")
     target = inside(folder(), f"{name}.safetensors")
-    entries_now = read_manifest()
-    entries_now[name] = {
-        "task": task,
-        "file": target.name,
-        "sha256": file_sha256(staged),
-        "dataset": dataset,
-        "rebuild": rebuild,
-    }
-    os.replace(staged, target)
-    lines = ["# Checkpoints pre-trained on this machine (adpo-bench pretrain --register); read by the registry.", ""]
-    for entry_name in sorted(entries_now):
-        lines.append(f"[{entry_name}]")
-        lines += [f"{key} = {_toml_string(str(entries_now[entry_name][key]))}" for key in KEYS]
-        lines.append("")
-    atomic_write_bytes(manifest_path(), "\n".join(lines).encode())
-    return spec(name, entries_now[name])
+    entry = {"task": task, "file": target.name, "sha256": file_sha256(staged), "dataset": dataset, "rebuild": rebuild}
+    with _manifest_lock():
+        entries_now = read_manifest()
+        entries_now[name] = entry
+        os.replace(staged, target)
+        text = tomli_w.dumps({entry_name: entries_now[entry_name] for entry_name in sorted(entries_now)})
+        atomic_write_bytes(manifest_path(), (HEADER + text).encode())
+    return spec(name, entry)
