@@ -197,6 +197,9 @@ class Registry(Generic[T]):
         assert entry.loader is not None
         try:
             obj = entry.loader()
+        except SystemExit as exc:  # sys.exit() in a plugin's import: one more broken plugin, not the command's end
+            entry.error = f"failed to load: it called sys.exit({exc.code!r}) as it was imported"
+            return
         except Exception as exc:  # a broken plugin must not break the rest
             entry.error = f"failed to load: {type(exc).__name__}: {exc}"
             return

@@ -105,3 +105,30 @@ def test_loading_is_lazy(plugin_root: Path):
     registry.optimizers.refresh()
     assert "lazy" in registry.optimizers.names()
     assert "lazy_dist_plugin" not in sys.modules
+
+
+def test_a_plugin_that_exits_as_it_is_imported_is_one_more_broken_plugin(plugin_root: Path, tmp_path: Path, capsys):
+    from adpo_bench.cli import main
+
+    from .helpers import write_suite
+
+    make_distribution(
+        plugin_root,
+        "exiting-dist",
+        {"adpo_bench.optimizers": {"exiting": "exiting_dist_plugin:Opt"}},
+        module_source="import sys\nsys.exit(3)\n",
+    )
+    registry.optimizers.refresh()
+    with pytest.raises(
+        RegistryError, match=r"'exiting' from distribution 'exiting-dist' failed to load.*sys.exit\(3\)"
+    ):
+        registry.optimizers.get("exiting")
+    assert main(["list", "optimizers"]) == 0
+    out = capsys.readouterr().out
+    assert "adapg" in out and "exiting" in out and "[unusable: " in out and "sys.exit(3)" in out
+    assert main(["check", "optimizers:exiting"]) == 1
+    assert "sys.exit(3)" in capsys.readouterr().out
+    suite = str(write_suite(tmp_path / "work", n_iterations=2))
+    args = ["run", "--suite", suite, "--optimizer", "adamw", "--seeds", "0", "--results", str(tmp_path / "r")]
+    assert main([*args, "--quiet", "--no-leaderboard"]) == 0
+    assert "ran 1" in capsys.readouterr().out
