@@ -52,14 +52,23 @@ def _results(args: argparse.Namespace) -> Path:
 
 
 def _leaderboards(folder: str | None, store: ResultStore) -> Path:
-    """The folder the user named, else the store's own ``<results>/leaderboards``."""
-    return Path(folder) if folder else store.leaderboards()
+    """The folder the user named, else the store's own ``<results>/leaderboards``; :class:`CliError` when a
+    file stands where it or a folder above it must be (checked before any cell runs)."""
+    path = Path(folder) if folder else store.leaderboards()
+    for above in (path, *path.parents):
+        if above.exists():
+            if not above.is_dir():
+                raise CliError(f"leaderboard folder {path}: {above} is a file, not a folder")
+            break
+    return path
 
 
 # --- list ----------------------------------------------------------------------------------
 def list_suites() -> None:
-    """The built-in suites with their size, description and expected time; reads TOML, imports no torch."""
+    """The built-in suites with their size, description, expected time and what their verdict tables can
+    decide; reads TOML, imports no torch."""
     from adpo_bench.harness.suite import builtin_suites, load_suite
+    from adpo_bench.report.design import design_lines
 
     print("suites:")
     for name in sorted(builtin_suites()):
@@ -68,6 +77,17 @@ def list_suites() -> None:
         print(f"  {name:<24} {cells:>4} cells  {suite.description}")
         if suite.expected_time:
             print(f"  {'':<24} {'':>4}        expected: {suite.expected_time}")
+        for line in design_lines(suite):
+            print(f"  {'':<24} {'':>4}        {line}")
+
+
+def cmd_power(args: argparse.Namespace) -> int:
+    """What the suite's verdict tables can decide at its seeds, and their power, before anything runs."""
+    from adpo_bench.harness.suite import load_suite
+    from adpo_bench.report.design import power_report
+
+    print(power_report(load_suite(args.suite)))
+    return 0
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -143,6 +163,10 @@ def executor_options(executor: str, factory: Any, given: list[str]) -> dict[str,
                 f"--executor-option {key}: the {executor} executor takes no such option{hint} (it takes {takes})"
             )
         options[key] = option_value(value)
+    from adpo_bench.harness.checks import mistyped_keywords
+
+    for problem in mistyped_keywords(factory, options):
+        raise CliError(f"--executor-option {problem}")
     return options
 
 
@@ -170,6 +194,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     cells = plan(suite)
     chosen = select(cells, algorithms=args.algorithm, arms=args.optimizer, tasks=args.task, seeds=args.seeds)
     store = ResultStore(_results(args))
+    boards = None if args.no_leaderboard else _leaderboards(args.leaderboards, store)
     executor = _executor(args, workers)
     report = run_suite(
         suite,
@@ -180,6 +205,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         rerun_failed=args.rerun_failed,
         rerun_done=args.rerun_done,
         progress=not args.quiet,
+        on_start=lambda: _say_what_the_verdicts_can_decide(suite, quiet=args.quiet),
     )
     skipped = ", ".join(f"{n} {s}" for s, n in sorted(report.skipped.items())) or "none"
     diverged = f" ({report.diverged} diverged)" if report.diverged else ""
@@ -192,10 +218,21 @@ def cmd_run(args: argparse.Namespace) -> int:
     if report.skipped[RUNNING_ELSEWHERE]:
         print(f"  {report.skipped[RUNNING_ELSEWHERE]} cell(s) {RUNNING_ELSEWHERE}: another process holds them")
     if not args.no_leaderboard:
-        folder = write_leaderboard(store, suite.name, _leaderboards(args.leaderboards, store))
+        assert boards is not None
+        folder = write_leaderboard(store, suite.name, boards)
         print(suite_verdicts(store, suite.name))
         print(f"leaderboard: {folder / 'README.md'}")
     return 1 if report.failed else 0
+
+
+def _say_what_the_verdicts_can_decide(suite: Any, *, quiet: bool) -> None:
+    from adpo_bench.report.design import design_lines, undecidable_warning
+
+    warning = undecidable_warning(suite)
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    if not quiet:
+        print("\n".join(design_lines(suite)), flush=True)
 
 
 def cmd_cell_run(args: argparse.Namespace) -> int:
@@ -542,6 +579,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
 
+    p = sub.add_parser("power", help="what a suite's verdict tables can decide at its seeds, and their power")
+    p.add_argument("suite", nargs="?", default=DEFAULT_SUITE, help="built-in suite name or .toml path")
+    p.set_defaults(func=cmd_power)
+
     p = sub.add_parser("status", help="cells pending / running / partial / done / failed")
     p.add_argument("--suite")
     p.add_argument("--results")
@@ -670,6 +711,7 @@ def one_line_errors() -> tuple[type[BaseException], ...]:
         MissingExtra,
         PermissionError,
         FileNotFoundError,
+        NotADirectoryError,
     )
 
 
@@ -688,5 +730,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not isinstance(exc, one_line_errors()):
             raise
         message = exc.args[0] if isinstance(exc, LookupError) and exc.args else str(exc)
+        if isinstance(exc, NotADirectoryError) and exc.filename:
+            message = f"{exc.filename}: a file stands where a folder is needed"
         print(f"adpo-bench: error: {message}", file=sys.stderr)
         return 2

@@ -250,7 +250,8 @@ def test_paper_suites_hold_the_reference_settings_and_the_studys_omega(name: str
     reference = name == "paper"
     assert suite.name == name
     assert suite.tasks == [*GYM, *ROBOMIMIC] and sorted(suite.algorithms) == sorted(ALGORITHMS)
-    assert suite.arms == ["adamw", "adapg"] and suite.baseline == "adamw" and suite.seeds == [0, 1, 2, 3, 4]
+    assert suite.arms == ["adamw", "adapg"] and suite.baseline == "adamw"
+    assert suite.seeds == list(range(10))  # what decides the study's effects (`adpo-bench power paper`)
     assert suite.task_tables == {}  # every task starts from its registered default checkpoint
     for task in suite.tasks:
         for algorithm in suite.algorithms:

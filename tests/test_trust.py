@@ -248,7 +248,7 @@ def test_a_no_data_verdict_row_first_keeps_the_columns(tmp_path: Path):
     with open(folder / "verdicts.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["algorithm"], r["label"]) for r in rows] == [("dppo", "no data"), ("idql", "insufficient")]
-    assert rows[0]["p_greater_adjusted"] == "" and rows[1]["p_greater_adjusted"] != ""
+    assert rows[0]["p_adjusted"] == "" and rows[1]["p_adjusted"] != ""
     assert "_1 planned cell(s) have no finished result yet" in (folder / "README.md").read_text()
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +44,7 @@ def plan_record(suite: Suite, cells: list[Cell]) -> dict[str, Any]:
         "seeds": suite.seeds,
         "metrics": {t: registry.tasks.get(t).score_metric for t in suite.tasks},
         "sweep": suite.sweep,
+        "verdicts": suite.verdicts,
         "cells": [
             {
                 "cell_id": c.cell_id,
@@ -82,7 +84,10 @@ def run_suite(
     rerun_failed: bool = False,
     rerun_done: bool = False,
     progress: bool = True,
+    on_start: Callable[[], None] = lambda: None,
 ) -> RunReport:
+    """Run the due cells of ``selected``; ``on_start`` is called once every check has passed, before the
+    first cell starts."""
     report = RunReport(planned=len(all_cells), selected=len(selected))
     verify_checkpoints(selected)
     store.check_writable()
@@ -103,6 +108,7 @@ def run_suite(
         if status in FINISHED:
             cell_dir.clear_outcome()
     jobs = [Job(cell.label, cell_dir.path) for cell, cell_dir, _ in due]
+    on_start()
     watch = IterationWatch(
         [WatchedCell(str(d.path), d.iterations_jsonl, c.config["budget"]["n_iterations"]) for c, d, _ in due],
         on_change=lambda snapshot: None,

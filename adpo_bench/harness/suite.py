@@ -43,6 +43,13 @@ A sweep varies one hyperparameter of one arm; each value becomes an arm of its o
     arm = "adapg"
     parameter = "omega"
     values = [0.6, 0.8, 1.0, 1.2, 1.5]
+    select_seeds = 5                     # optional: seeds 0-4 choose the best value, the rest test it
+
+Verdicts: each candidate arm's table of (task, algorithm) cells is one family of hypotheses::
+
+    [verdicts]
+    control = "fdr"                      # "fdr" (Benjamini-Hochberg) or "fwer" (Bonferroni)
+    alpha = 0.05
 
 A candidate arm without ``roles`` optimizes the ``actor`` role only (ADPO adapts the policy's
 optimizer; critics keep the baseline's). ``roles = "all"`` makes it replace every optimizer.
@@ -76,6 +83,18 @@ BUDGET_DEFAULTS: dict[str, Any] = {
     "env_groups": 1,
     "reset_every_iteration": False,
 }
+# The largest value of each count of a budget: beyond it a cell would not end (or not fit in memory).
+BUDGET_MAXIMA: dict[str, int] = {
+    "n_iterations": 10**6,
+    "n_envs": 10**4,
+    "n_steps": 10**5,
+    "eval_every": 10**6,
+    "n_eval_envs": 10**4,
+    "env_groups": 10**4,
+}
+# what a verdict table controls over its cells (the stats layer's Control), and at which level
+VERDICT_CONTROLS = ("fdr", "fwer")
+VERDICT_DEFAULTS: dict[str, Any] = {"control": "fdr", "alpha": 0.05}
 EXECUTION_DEFAULTS: dict[str, Any] = {
     "env_workers": 0,
     "checkpoint_every": None,
@@ -84,6 +103,7 @@ EXECUTION_DEFAULTS: dict[str, Any] = {
     "cpus_per_cell": None,  # CPUs the ray and slurm executors reserve per cell (default: its torch threads)
     "gpus_per_cell": 0.0,  # GPUs per cell; ray shares one among cells at a fraction, slurm takes whole ones
 }
+GPUS_PER_CELL_MAX = 64
 DEFAULT_CANDIDATE_ROLES = ["actor"]
 ARM_KEYS = ("optimizer", "roles")
 OVERRIDE_MATCHERS = {"algorithm": "algorithms", "task": "tasks", "optimizer": "arms"}
@@ -120,6 +140,7 @@ class Suite:
     raw: dict[str, Any] = field(default_factory=dict)
     expected_time: str = ""  # free text: how long the whole suite takes, on what machine
     sweep: dict[str, Any] | None = None
+    verdicts: dict[str, Any] = field(default_factory=lambda: dict(VERDICT_DEFAULTS))
 
     @property
     def where(self) -> str:
@@ -188,9 +209,11 @@ def suite_path(name_or_path: str) -> Path:
 def load_suite(name_or_path: str) -> Suite:
     path = suite_path(name_or_path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SuiteError(f"suite file {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SuiteError(f"suite file {path} is not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from None
     return parse_suite(raw, source=str(path))
 
 
@@ -268,8 +291,10 @@ def _check_execution(execution: dict[str, Any], where: str) -> None:
             raise SuiteError(f"{where}: 'device' must be a torch device name, got {value!r}")
         if key == "env_workers" and (isinstance(value, bool) or value not in (0, 1)):
             raise SuiteError(f"{where}: 'env_workers' must be 0 (envs in the cell's process) or 1, got {value!r}")
-        if key == "gpus_per_cell" and (isinstance(value, bool) or not isinstance(value, int | float) or value < 0):
-            raise SuiteError(f"{where}: 'gpus_per_cell' must be a number >= 0, got {value!r}")
+        if key == "gpus_per_cell" and (
+            isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= GPUS_PER_CELL_MAX
+        ):
+            raise SuiteError(f"{where}: 'gpus_per_cell' must be a number from 0 to {GPUS_PER_CELL_MAX}, got {value!r}")
         if key in ("workers", "checkpoint_every", "cpus_per_cell") and not (
             _positive_int(value) or (value is None and key != "workers")
         ):
@@ -282,8 +307,8 @@ def _check_budget(budget: dict[str, Any], where: str) -> None:
         if isinstance(BUDGET_DEFAULTS[key], bool):
             if not isinstance(value, bool):
                 raise SuiteError(f"{where}: {key!r} must be true or false, got {value!r}")
-        elif not _positive_int(value):
-            raise SuiteError(f"{where}: {key!r} must be a positive integer, got {value!r}")
+        elif not _positive_int(value) or value > BUDGET_MAXIMA[key]:
+            raise SuiteError(f"{where}: {key!r} must be an integer from 1 to {BUDGET_MAXIMA[key]:,}, got {value!r}")
 
 
 def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
@@ -296,7 +321,11 @@ def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
 
 def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     where = f"suite {source}"
-    _check_keys(raw, {"suite", "budget", "execution", "optimizers", "algorithms", "tasks", "overrides", "sweep"}, where)
+    _check_keys(
+        raw,
+        {"suite", "budget", "execution", "optimizers", "algorithms", "tasks", "overrides", "sweep", "verdicts"},
+        where,
+    )
     head = raw.get("suite")
     if not isinstance(head, dict):
         raise SuiteError(f"{where}: missing [suite] table")
@@ -342,6 +371,7 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
         overrides=overrides,
         source=source,
         raw=raw,
+        verdicts=_verdicts(raw.get("verdicts", {}), f"{where} [verdicts]"),
     )
     for i, ov in enumerate(overrides):
         _check_override(ov, f"{where} overrides[{i}]")
@@ -350,6 +380,20 @@ def parse_suite(raw: dict[str, Any], source: str = "<memory>") -> Suite:
     for arm in suite.arms:
         suite.arm(arm, suite.optimizer_tables)
     return suite
+
+
+def _verdicts(table: Any, where: str) -> dict[str, Any]:
+    """How the suite's verdict tables decide: the error controlled over each table, and its level."""
+    out = dict(VERDICT_DEFAULTS)
+    out.update(_table(table, where))
+    _check_keys(out, set(VERDICT_DEFAULTS), where)
+    if out["control"] not in VERDICT_CONTROLS:
+        raise SuiteError(f"{where}: 'control' must be one of {', '.join(VERDICT_CONTROLS)}, got {out['control']!r}")
+    alpha = out["alpha"]
+    if isinstance(alpha, bool) or not isinstance(alpha, float | int) or not 0.0 < alpha < 1.0:
+        raise SuiteError(f"{where}: 'alpha' must be a number in (0, 1), got {alpha!r}")
+    out["alpha"] = float(alpha)
+    return out
 
 
 def _check_override(ov: Any, where: str) -> None:
@@ -399,7 +443,7 @@ def _expand_sweep(suite: Suite, sweep: Any, where: str) -> None:
     """Replace the swept arm by one arm per value; record which arm holds which value."""
     if not isinstance(sweep, dict):
         raise SuiteError(f"{where}: [sweep] must be a table")
-    _check_keys(sweep, {"arm", "parameter", "values"}, f"{where} [sweep]")
+    _check_keys(sweep, {"arm", "parameter", "values", "select_seeds"}, f"{where} [sweep]")
     arm = _require(sweep, "arm", str, f"{where} [sweep]")
     parameter = _require(sweep, "parameter", str, f"{where} [sweep]")
     values = _require(sweep, "values", list, f"{where} [sweep]")
@@ -429,3 +473,20 @@ def _expand_sweep(suite: Suite, sweep: Any, where: str) -> None:
             for name in generated:
                 ov["optimizers"].setdefault(name, {}).update(table)
     suite.sweep = {"arm": arm, "parameter": parameter, "arms": generated}
+    if "select_seeds" in sweep:
+        suite.sweep["select_seeds"] = _select_seeds(sweep["select_seeds"], suite.seeds, f"{where} [sweep]")
+
+
+def _select_seeds(value: Any, seeds: list[int], where: str) -> list[int]:
+    """The seeds that choose the best value; the suite's other seeds, never seen by the choice, test it."""
+    chosen = _seeds(value, f"{where} select_seeds")
+    if isinstance(value, int):
+        chosen = seeds[: len(chosen)]
+    outside = sorted(set(chosen) - set(seeds))
+    if outside:
+        raise SuiteError(f"{where}: select_seeds {outside} are not among the suite's seeds {seeds}")
+    if len(chosen) >= len(seeds):
+        raise SuiteError(
+            f"{where}: select_seeds must leave fresh seeds to test the chosen value (the suite has {seeds})"
+        )
+    return sorted(chosen)

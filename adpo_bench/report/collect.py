@@ -7,14 +7,17 @@ locomotion, success rate for manipulation), and as a secondary sample-efficiency
 
 A **diverged** cell (its losses, parameters or an evaluation turned non-finite, run_cell.py) is
 scored by the rule :data:`DIVERGED_RULE`: its curve keeps the evaluations it made and continues at
-the task's floor at every evaluation its budget planned after the divergence, so both scores
-count the collapse. The floor is 0 for the normalised score and the success rate, the task's
-reference-minimum return (normalised 0) for the return, or the cell's own lowest return where the
-task has no reference scores.
+the task's floor at every evaluation its budget planned after the divergence (0 for the normalised
+score and the success rate, the task's reference-minimum return for the return, or the cell's own
+lowest return where the task has no reference scores), and each of its scores is at most the
+lowest score of a finished cell of its task, so it never ranks above a cell that finished.
+
+A row of a curve without its task's metric is an error naming the cell and the metric.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,9 +27,12 @@ from adpo_bench.store.layout import DIVERGED, DONE, CellDir, ResultStore
 
 FINAL_FRACTION = 0.1
 DIVERGED_RULE = (
-    "a diverged cell keeps the evaluations it made and scores its task's floor (normalised score 0, i.e. the "
-    "reference-minimum return; success rate 0) at every evaluation its budget planned after it diverged"
+    "a diverged cell's curve keeps the evaluations it made and continues at its task's floor (normalised score 0, "
+    "i.e. the reference-minimum return; success rate 0) at every evaluation its budget planned after it diverged; "
+    "each of its scores is the lower of that curve's and the lowest of the finished cells of its task, so a diverged "
+    "cell never ranks above a finished one"
 )
+DEFAULT_VERDICTS: dict[str, Any] = {"control": "fdr", "alpha": 0.05}  # a plan recorded before [verdicts] existed
 
 
 @dataclass(frozen=True)
@@ -58,19 +64,46 @@ class SuiteResults:
     cells: list[CellResult] = field(default_factory=list)
     missing: int = 0  # planned cells with no finished (or diverged) result yet
     sweep: dict[str, Any] | None = None
+    verdicts: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_VERDICTS))
 
     def select(self, **match: Any) -> list[CellResult]:
         return [c for c in self.cells if all(getattr(c, k) == v for k, v in match.items())]
 
-    def scores(self, task: str, algorithm: str, arm: str, kind: str = "final") -> list[float]:
-        return [
-            getattr(c, kind) for c in sorted(self.select(task=task, algorithm=algorithm, arm=arm), key=lambda c: c.seed)
-        ]
+    def scores(
+        self, task: str, algorithm: str, arm: str, kind: str = "final", seeds: list[int] | None = None
+    ) -> list[float]:
+        """Per-seed scores in seed order; only ``seeds`` where given."""
+        cells = sorted(self.select(task=task, algorithm=algorithm, arm=arm), key=lambda c: c.seed)
+        return [getattr(c, kind) for c in cells if seeds is None or c.seed in seeds]
 
 
-def metric_value(row: dict[str, Any], metric: str) -> float:
-    value = row.get(metric)
-    return float(row["eval_return_mean"] if value is None else value)
+def metric_values(cell_dir: CellDir, curve: list[dict[str, Any]], metric: str) -> list[float]:
+    """The task's metric at every evaluation; a row without it is an error naming the cell and the metric."""
+    values = []
+    for row in curve:
+        value = row.get(metric)
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise CorruptFile(
+                f"{cell_dir.path}: curve.jsonl row of iteration {row.get('iteration')} has no {metric!r} "
+                f"(its task's score metric), so the cell cannot be scored"
+            )
+        values.append(float(value))
+    return values
+
+
+def _below_finished(cells: list[CellResult]) -> list[CellResult]:
+    """Diverged cells scored at most the lowest finished score of their task (final and AUC alike)."""
+    out = []
+    for cell in cells:
+        finished = [c for c in cells if c.task == cell.task and c.diverged is None]
+        if cell.diverged is not None and finished:
+            cell = dataclasses.replace(
+                cell,
+                final=min(cell.final, *(c.final for c in finished)),
+                auc=min(cell.auc, *(c.auc for c in finished)),
+            )
+        out.append(cell)
+    return out
 
 
 def _floored(cell_dir: CellDir, divergence: dict[str, Any], curve: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -105,6 +138,7 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
         algorithms=plan["algorithms"],
         metrics=plan["metrics"],
         sweep=plan.get("sweep"),
+        verdicts={**DEFAULT_VERDICTS, **plan.get("verdicts", {})},
     )
     for record, cell_dir in store.planned_cells(suite):
         status = cell_dir.status()
@@ -117,7 +151,7 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
             curve = _floored(cell_dir, divergence, curve)
         metric = results.metrics[record["task"]]
         steps = [int(r["env_steps"]) for r in curve]
-        values = [metric_value(r, metric) for r in curve]
+        values = metric_values(cell_dir, curve, metric)
         results.cells.append(
             CellResult(
                 task=record["task"],
@@ -136,4 +170,5 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
                 diverged=divergence,
             )
         )
+    results.cells = _below_finished(results.cells)
     return results

@@ -11,6 +11,7 @@ longer writes, never anything else in the folder.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 from collections.abc import Sequence
@@ -28,16 +29,21 @@ from adpo_bench.report.tables import (
     SENSITIVITY_COLUMNS,
     STUDY_COLUMNS,
     VERDICT_COLUMNS,
+    SelectedValue,
     VerdictCell,
     aggregate_rows,
     best_values,
     column_name,
     ordered_algorithms,
     rankings,
+    selected_values,
+    selection_split,
     sensitivity_rows,
     study_rows,
+    verdict_family,
     verdicts,
 )
+from adpo_bench.stats import CONTROL_TEXT, Verdict
 from adpo_bench.store.layout import ResultStore
 
 MANIFEST = ".leaderboard-files.json"
@@ -56,6 +62,14 @@ SCORE_COLUMNS = (
     "pretrained_return",
     "final_return",
     "env_steps",
+)
+SELECTED_COLUMNS = (
+    "task",
+    "algorithm",
+    "arm",
+    "value",
+    "selection_mean",
+    *(f.name for f in dataclasses.fields(Verdict)),
 )
 TIMING_COLUMNS = ("task", "algorithm", "arm", "seed", "cell_id", "iterations", "wall_time_s", "mean_env_steps_per_s")
 
@@ -82,11 +96,45 @@ def _markdown_table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
+def rule_text(results: SuiteResults) -> str:
+    """How the verdicts were decided: test, family, error controlled, level, interval."""
+    family, control = verdict_family(results)
+    alpha = results.verdicts["alpha"]
+    level = (
+        "1 − Rα/m for R verdicts among m cells, Benjamini and Yekutieli's false-coverage-rate level"
+        if control == "fdr"
+        else "1 − α/m for m cells, simultaneous"
+    )
+    return (
+        "Verdicts: per cell an exact two-sided Mann–Whitney test of the candidate's scores against the baseline's "
+        f"(ties count against a verdict); one family of hypotheses: {family}; error controlled: the "
+        f"{CONTROL_TEXT[control]} at α = {alpha:g}; the direction is the side the candidate wins. The interval is the "
+        "candidate's shift over the baseline in the score's units (Hodges–Lehmann estimate, the exact interval that "
+        f"inverts the same test) at the level the procedure decides at ({level}), so a cell is *above* or *below* "
+        "exactly when its interval excludes 0. PoI: the probability of improvement; p: the adjusted p-value. "
+        "*insufficient*: no outcome at these seed counts could be decided."
+    )
+
+
 def _verdict_text(cell: VerdictCell) -> str:
     if cell.verdict is None:
         return "no data"
     v = cell.verdict
     return f"**{v.label}** ({v.statistic_text()}, n={v.n_candidate}v{v.n_baseline})"
+
+
+def selected_rows(selected: list[SelectedValue]) -> list[dict[str, Any]]:
+    return [
+        {
+            "task": s.task,
+            "algorithm": s.algorithm,
+            "arm": s.arm,
+            "value": s.value,
+            "selection_mean": s.selection_mean,
+            **({"label": "no data"} if s.verdict is None else s.verdict.as_dict()),
+        }
+        for s in selected
+    ]
 
 
 def verdict_rows(cells: list[VerdictCell]) -> list[dict[str, Any]]:
@@ -235,7 +283,8 @@ def _sensitivity_section(results: SuiteResults, rows: list[dict[str, Any]]) -> l
     parameter = results.sweep["parameter"]
     algorithms = [a for a in ordered_algorithms(results.algorithms) if any(r["algorithm"] == a for r in rows)]
     parts = [f"## Sensitivity to `{parameter}` of `{results.sweep['arm']}`", ""]
-    best = best_values(rows)
+    selected = selected_values(results)
+    best = {(s.task, s.algorithm): s.value for s in selected} if selected else best_values(rows)
     header = ["task", *[column_name(a, results.sweep["arm"]) for a in algorithms]]
     with_study = parameter == "omega" and results.sweep["arm"] == "adapg"
     table = []
@@ -248,14 +297,23 @@ def _sensitivity_section(results: SuiteResults, rows: list[dict[str, Any]]) -> l
                 text += f" (study {TABLE2_OMEGA[(task, a)]:g})"
             cells.append(text)
         table.append([task, *cells])
+    split = selection_split(results)
+    how = (
+        f"highest mean final score on the selection seeds {_seed_text(split[0])}"
+        if split is not None
+        else "highest mean final score; chosen and scored on the same seeds, so the best value's score is biased "
+        "upward (a suite's `select_seeds` avoids this)"
+    )
     parts += [
-        f"Best `{parameter}` per task and method (highest mean final score)"
+        f"Best `{parameter}` per task and method ({how})"
         + (", beside the study's Table 2" if with_study else "")
         + ":",
         "",
         _markdown_table(header, table),
         "",
     ]
+    if split is not None:
+        parts += _selected_section(results, selected, split[1], header)
     for task in results.tasks:
         task_rows = [r for r in rows if r["task"] == task]
         if not task_rows:
@@ -282,6 +340,39 @@ def _sensitivity_section(results: SuiteResults, rows: list[dict[str, Any]]) -> l
     return parts
 
 
+def _seed_text(seeds: list[int]) -> str:
+    return ", ".join(str(s) for s in seeds)
+
+
+def _selected_section(
+    results: SuiteResults, selected: list[SelectedValue], fresh: list[int], header: list[str]
+) -> list[str]:
+    """The chosen value against the baseline on seeds the choice never saw."""
+    lookup = {(s.task, s.algorithm): s for s in selected}
+    algorithms = [a for a in ordered_algorithms(results.algorithms) if any(s.algorithm == a for s in selected)]
+    rows = []
+    for task in results.tasks:
+        cells = []
+        for a in algorithms:
+            chosen = lookup.get((task, a))
+            if chosen is None or chosen.verdict is None:
+                cells.append("–")
+                continue
+            v = chosen.verdict
+            cells.append(f"{chosen.value:g}: **{v.label}** ({v.statistic_text()}, n={v.n_candidate}v{v.n_baseline})")
+        rows.append([task, *cells])
+    family = (
+        f"every (task, algorithm) cell; {CONTROL_TEXT[results.verdicts['control']]} at {results.verdicts['alpha']:g}"
+    )
+    return [
+        f"The chosen value against `{results.baseline}` on the fresh seeds {_seed_text(fresh)}, which the choice never "
+        f"saw (one family: {family}):",
+        "",
+        _markdown_table(header, rows),
+        "",
+    ]
+
+
 def render_markdown(
     results: SuiteResults,
     cells: list[VerdictCell],
@@ -297,11 +388,10 @@ def render_markdown(
         "Generated by `adpo-bench leaderboard` from the result store alone; regenerate, do not edit.",
         "",
         f"Per-seed score: the mean of the last {FINAL_FRACTION:.0%} of a cell's evaluations of its task's metric "
-        "(" + ", ".join(f"{t}: {METRIC_LABELS.get(m, m)}" for t, m in results.metrics.items()) + "). "
-        "Verdicts: probability of improvement (PoI) of the candidate over the baseline with a 95 % percentile "
-        "bootstrap interval, and an exact one-sided Mann–Whitney test, Holm-corrected over each table's cells; "
-        "*above*/*below* need both the interval to exclude 0.5 and the corrected p < 0.05; *insufficient* means "
-        "no outcome at these seed counts could be significant.",
+        "("
+        + ", ".join(f"{t}: {METRIC_LABELS.get(m, m)}" for t, m in results.metrics.items())
+        + "). "
+        + rule_text(results),
         "",
     ]
     if results.missing:
@@ -365,6 +455,7 @@ def render_markdown(
         "Every number: `scores.csv` (per cell), `rankings.csv`, `verdicts.csv`, `aggregates.csv`"
         + (", `study.csv`" if study else "")
         + (", `sensitivity.csv`" if sensitivity else "")
+        + (", `selected.csv`" if selection_split(results) else "")
         + "; wall times, which depend on the machine, in `timings.csv`.",
         "",
     ]
@@ -405,10 +496,11 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
         "aggregates": (aggregates, AGGREGATE_COLUMNS),
         "study": (study, STUDY_COLUMNS),
         "sensitivity": (sensitivity, SENSITIVITY_COLUMNS),
+        "selected": (selected_rows(selected_values(results)), SELECTED_COLUMNS),
         "timings": (timing_rows(results), TIMING_COLUMNS),
     }
     for name, (rows, columns) in tables.items():
-        if rows or name not in ("study", "sensitivity"):
+        if rows or name not in ("study", "sensitivity", "selected"):
             written.append(folder / f"{name}.csv")
             atomic_write_bytes(written[-1], _csv(rows, columns))
     for task in results.tasks:

@@ -14,7 +14,7 @@ from scipy import stats as scipy_stats
 
 from adpo_bench.report.collect import SuiteResults
 from adpo_bench.report.study import STUDY_LABEL, TABLE1
-from adpo_bench.stats import Verdict, aggregate_iqm, average_poi, verdict_table
+from adpo_bench.stats import Control, Verdict, aggregate_iqm, average_poi, verdict_table
 
 STUDY_NAMES = {"dppo": "ADPPO", "dipo": "ADIPO", "idql": "AIDQL", "dql": "ADQL", "qsm": "AQSM", "dawr": "ADAWR"}
 STUDY_ORDER = ("dppo", "dipo", "idql", "dql", "qsm", "dawr")
@@ -84,24 +84,99 @@ class VerdictCell:
     verdict: Verdict | None  # None: a side has no finished seed
 
 
-def verdicts(results: SuiteResults, kind: str = "final", seed: int = 0) -> list[VerdictCell]:
-    """Each candidate arm against the baseline, per (algorithm, task), Holm-corrected per arm's table."""
-    out: list[VerdictCell] = []
-    for arm in results.arms:
-        if arm == results.baseline:
-            continue
-        pairs = {}
+def candidate_arms(results: SuiteResults) -> list[str]:
+    return [a for a in results.arms if a != results.baseline]
+
+
+def _pairs(
+    results: SuiteResults, arms: list[str], kind: str, seeds: list[int] | None = None
+) -> dict[tuple[str, str, str], tuple[list[float], list[float]]]:
+    pairs = {}
+    for arm in arms:
         for task in results.tasks:
             for algorithm in results.algorithms:
-                candidate = results.scores(task, algorithm, arm, kind)
-                baseline = results.scores(task, algorithm, results.baseline, kind)
+                candidate = results.scores(task, algorithm, arm, kind, seeds)
+                baseline = results.scores(task, algorithm, results.baseline, kind, seeds)
                 if candidate and baseline:
-                    pairs[(task, algorithm)] = (candidate, baseline)
-        table = verdict_table(pairs, seed=seed) if pairs else {}
+                    pairs[(arm, task, algorithm)] = (candidate, baseline)
+    return pairs
+
+
+def verdict_family(results: SuiteResults) -> tuple[str, Control]:
+    """What one family of hypotheses is, and the error controlled over it, for this suite's tables.
+
+    A suite's family is each candidate arm's table. A sweep's arms share the baseline's seeds, so
+    its comparisons are dependent: one family over every swept value, Bonferroni (valid under any
+    dependence).
+    """
+    if results.sweep is not None:
+        return "every (value, task, algorithm) cell of the sweep", "fwer"
+    return "each candidate arm's table (every task x algorithm cell of it)", results.verdicts["control"]
+
+
+def verdicts(results: SuiteResults, kind: str = "final") -> list[VerdictCell]:
+    """Each candidate arm against the baseline, per (algorithm, task), one family per table (or per sweep)."""
+    _, control = verdict_family(results)
+    arms = candidate_arms(results)
+    families = [arms] if results.sweep is not None else [[arm] for arm in arms]
+    decided: dict[tuple[str, str, str], Verdict] = {}
+    for family in families:
+        pairs = _pairs(results, family, kind)
+        decided.update(verdict_table(pairs, alpha=results.verdicts["alpha"], control=control))
+    return [
+        VerdictCell(arm, task, algorithm, decided.get((arm, task, algorithm)))
+        for arm in arms
+        for task in results.tasks
+        for algorithm in ordered_algorithms(results.algorithms)
+    ]
+
+
+@dataclass(frozen=True)
+class SelectedValue:
+    """A sweep's value chosen on the selection seeds, and its verdict on the fresh ones."""
+
+    task: str
+    algorithm: str
+    value: Any
+    arm: str
+    selection_mean: float
+    verdict: Verdict | None
+
+
+def selection_split(results: SuiteResults) -> tuple[list[int], list[int]] | None:
+    """(selection seeds, fresh seeds) of a sweep that names its selection seeds, else None."""
+    if results.sweep is None or "select_seeds" not in results.sweep:
+        return None
+    chosen = list(results.sweep["select_seeds"])
+    seen = sorted({c.seed for c in results.cells})
+    return chosen, [s for s in seen if s not in chosen]
+
+
+def selected_values(results: SuiteResults) -> list[SelectedValue]:
+    """Per (task, algorithm): the value with the best mean final score on the selection seeds, tested
+    against the baseline on the fresh seeds only (one family over the (task, algorithm) cells)."""
+    split = selection_split(results)
+    if split is None or results.sweep is None:
+        return []
+    chosen_seeds, fresh = split
+    picks: dict[tuple[str, str], tuple[str, Any, float]] = {}
+    for arm, value in results.sweep["arms"].items():
         for task in results.tasks:
-            for algorithm in ordered_algorithms(results.algorithms):
-                out.append(VerdictCell(arm, task, algorithm, table.get((task, algorithm))))
-    return out
+            for algorithm in results.algorithms:
+                finals = results.scores(task, algorithm, arm, seeds=chosen_seeds)
+                if finals and ((task, algorithm) not in picks or float(np.mean(finals)) > picks[(task, algorithm)][2]):
+                    picks[(task, algorithm)] = (arm, value, float(np.mean(finals)))
+    pairs = {}
+    for (task, algorithm), (arm, _, _) in picks.items():
+        candidate = results.scores(task, algorithm, arm, seeds=fresh)
+        baseline = results.scores(task, algorithm, results.baseline, seeds=fresh)
+        if candidate and baseline:
+            pairs[(task, algorithm)] = (candidate, baseline)
+    decided = verdict_table(pairs, alpha=results.verdicts["alpha"], control=results.verdicts["control"])
+    return [
+        SelectedValue(task, algorithm, value, arm, mean, decided.get((task, algorithm)))
+        for (task, algorithm), (arm, value, mean) in sorted(picks.items())
+    ]
 
 
 def mean_ci(values: list[float], seed: int = 0) -> tuple[float, float, float]:

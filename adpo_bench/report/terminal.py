@@ -19,7 +19,14 @@ def verdict_table(results: SuiteResults) -> str:
     metrics = ", ".join(sorted({METRIC_LABELS.get(m, m) for m in results.metrics.values()}))
     lines = []
     for arm in [a for a in results.arms if a != results.baseline]:
-        header = ["task", "algorithm", results.baseline, arm, "verdict", "PoI [95% CI], Holm-corrected p (seeds)"]
+        header = [
+            "task",
+            "algorithm",
+            results.baseline,
+            arm,
+            "verdict",
+            "PoI, shift [interval] (level), adjusted p (seeds)",
+        ]
         rows = []
         for task in results.tasks:
             for algorithm in ordered_algorithms(results.algorithms):

@@ -2,34 +2,41 @@
 
 from adpo_bench.stats._common import Scores
 from adpo_bench.stats.aggregate import aggregate_iqm, average_poi, iqm, stratified_bootstrap_ci
+from adpo_bench.stats.power import TableDesign, seeds_for_power, simulated_power, table_design
 from adpo_bench.stats.scores import auc_score, final_score
 from adpo_bench.stats.verdict import (
+    CONTROL_TEXT,
+    CONTROLS,
+    Control,
     Label,
     Verdict,
-    holm,
-    min_achievable_p,
-    poi_confidence_interval,
+    adjusted_p,
+    min_two_sided_p,
     probability_of_improvement,
-    rank_test_pvalues,
     verdict,
     verdict_table,
 )
 
 __all__ = [
+    "CONTROLS",
+    "CONTROL_TEXT",
+    "Control",
     "Label",
     "Scores",
+    "TableDesign",
     "Verdict",
+    "adjusted_p",
     "aggregate_iqm",
     "auc_score",
     "average_poi",
     "final_score",
-    "holm",
     "iqm",
-    "min_achievable_p",
-    "poi_confidence_interval",
+    "min_two_sided_p",
     "probability_of_improvement",
-    "rank_test_pvalues",
+    "seeds_for_power",
+    "simulated_power",
     "stratified_bootstrap_ci",
+    "table_design",
     "verdict",
     "verdict_table",
 ]
