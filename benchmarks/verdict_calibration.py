@@ -92,7 +92,17 @@ def power_table(tables: int) -> list[str]:
 
 def report(tables: int) -> str:
     controls = "; ".join(f"{k}: {v}" for k, v in CONTROL_TEXT.items())
-    parts = [f"Controls: {controls}.", "", *calibration_table(tables), "", *power_table(tables // 10 or 1), ""]
+    parts = [
+        "# The verdict rule's error rate and power, by simulation",
+        "",
+        f"Made by `python benchmarks/verdict_calibration.py --output docs/verdict-calibration.md --tables {tables}`; "
+        "the rule and its reasoning: the README's \"How a verdict is decided\". Controls: " + controls + ".",
+        "",
+        *calibration_table(tables),
+        "",
+        *power_table(tables // 10 or 1),
+        "",
+    ]
     return "\n".join(parts)
 
 

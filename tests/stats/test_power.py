@@ -86,3 +86,35 @@ def test_the_calibration_report_runs_and_its_figures_hold(tmp_path: Path) -> Non
     rates = [float(v) for line in text.splitlines() if line.startswith("| normal") for v in line.split("|")[3:-1]]
     assert rates and max(rates) <= 0.05 + 3 * np.sqrt(0.05 * 0.95 / 4000)
     assert "| 36 | fdr | 0.9 |" in text
+
+
+def _rows(text: str, start: str) -> list[list[str]]:
+    return [[c.strip() for c in line.split("|")[1:-1]] for line in text.splitlines() if line.startswith(start)]
+
+
+def test_the_readmes_calibration_and_power_figures_are_the_committed_reports() -> None:
+    readme = (ROOT / "README.md").read_text()
+    report = (ROOT / "docs" / "verdict-calibration.md").read_text()
+    assert "--tables 20000" in report
+    null = {(r[0], r[1]): r[2:] for r in _rows(report, "| ") if r[1] in ("fdr", "fwer")}
+    columns = {"1 cell, 5 v 5": 0, "6 cells, 5 v 5": 1, "6 cells, 10 v 10": 2, "36 cells, 10 v 10": 4}
+    shapes = {
+        "normal scores, FDR": ("normal", "fdr"),
+        "lognormal (skewed), FDR": ("skewed (lognormal, sigma 1.5)", "fdr"),
+        "4 distinct values (heavy ties), FDR": ("heavy ties (4 values)", "fdr"),
+        "30 % of runs at a diverged floor, FDR": ("30 % at a diverged floor", "fdr"),
+        "normal scores, Bonferroni": ("normal", "fwer"),
+    }
+    (header,) = _rows(readme, "| tables with any verdict when nothing differs")
+    for row in _rows(readme, "| "):
+        if row[0] in shapes:
+            source = null[shapes[row[0]]]
+            for name, figure in zip(header[1:], row[1:], strict=True):
+                assert figure == f"{float(source[columns[name]]):.3f}", (row[0], name)
+    power = {(r[0], r[2]): r[3:] for r in _rows(report, "| ") if r[1] == "fdr" and r[0] in ("6", "36")}
+    table = None
+    for row in _rows(readme, "| "):
+        if row[0].startswith(("6 cells (", "36 cells (")):
+            table = row[0].split()[0]
+        if table and len(row) == 6 and row[1] in ("0.7", "0.8", "0.9"):
+            assert row[2:] == power[(table, row[1])], (table, row[1])
