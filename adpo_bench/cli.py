@@ -194,7 +194,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     cells = plan(suite)
     chosen = select(cells, algorithms=args.algorithm, arms=args.optimizer, tasks=args.task, seeds=args.seeds)
     store = ResultStore(_results(args))
-    boards = None if args.no_leaderboard else _leaderboards(args.leaderboards, store)
+    # a folder the user named is checked before any cell runs; the store's own with the store
+    boards = _leaderboards(args.leaderboards, store) if args.leaderboards and not args.no_leaderboard else None
     executor = _executor(args, workers)
     report = run_suite(
         suite,
@@ -218,8 +219,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if report.skipped[RUNNING_ELSEWHERE]:
         print(f"  {report.skipped[RUNNING_ELSEWHERE]} cell(s) {RUNNING_ELSEWHERE}: another process holds them")
     if not args.no_leaderboard:
-        assert boards is not None
-        folder = write_leaderboard(store, suite.name, boards)
+        folder = write_leaderboard(store, suite.name, boards or _leaderboards(None, store))
         print(suite_verdicts(store, suite.name))
         print(f"leaderboard: {folder / 'README.md'}")
     return 1 if report.failed else 0

@@ -70,14 +70,34 @@ def read_policy_file(path: str | Path) -> tuple[DiffusionPolicy, Normalization, 
         raise CheckpointError(f"checkpoint file {path} is unreadable ({exc})") from exc
     if header.get("format") != FORMAT:
         raise CheckpointError(f"checkpoint file {path} is not an adpo_bench policy (format {header.get('format')!r})")
-    config = DiffusionConfig.from_dict(json.loads(header["config"]))
-    policy = DiffusionPolicy(config)
-    network_state = {k.removeprefix("network."): v for k, v in tensors.items() if k.startswith("network.")}
-    policy.network.load_state_dict(network_state)
-    normalization = Normalization.from_arrays(
-        {k.removeprefix("normalization."): v.numpy() for k, v in tensors.items() if k.startswith("normalization.")}
-    )
-    return policy, normalization, json.loads(header["provenance"])
+    provenance = _header_object(header, "provenance", path)
+    try:
+        config = DiffusionConfig.from_dict(_header_object(header, "config", path))
+        policy = DiffusionPolicy(config)
+        network_state = {k.removeprefix("network."): v for k, v in tensors.items() if k.startswith("network.")}
+        policy.network.load_state_dict(network_state)
+        normalization = Normalization.from_arrays(
+            {k.removeprefix("normalization."): v.numpy() for k, v in tensors.items() if k.startswith("normalization.")}
+        )
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CheckpointError(
+            f"checkpoint file {path}: its header does not describe its tensors ({type(exc).__name__}: {reason})"
+        ) from None
+    return policy, normalization, provenance
+
+
+def _header_object(header: dict[str, str], key: str, path: Path) -> dict[str, Any]:
+    """The JSON object a policy file's header holds under ``key``; :class:`CheckpointError` otherwise."""
+    if key not in header:
+        raise CheckpointError(f"checkpoint file {path}: its header lacks {key!r}")
+    try:
+        value = json.loads(header[key])
+    except ValueError:
+        raise CheckpointError(f"checkpoint file {path}: its header's {key!r} is not JSON") from None
+    if not isinstance(value, dict):
+        raise CheckpointError(f"checkpoint file {path}: its header's {key!r} is not a JSON object")
+    return value
 
 
 def load_checkpoint(spec: CheckpointSpec, task: TaskSpec) -> tuple[DiffusionPolicy, Normalization]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import inspect
+import math
 import types
 import typing
 from collections.abc import Callable, Sequence
@@ -75,7 +76,7 @@ def _did_you_mean(key: str, known: Sequence[str]) -> str:
 
 
 def check_algorithm_table(algorithm: str, config_cls: type, table: dict[str, Any], where: str) -> None:
-    """Every key a field of ``config_cls`` and every value of its field's type."""
+    """Every key a field of ``config_cls``, every value of its field's type and within its range."""
     fields = {f.name: f for f in dataclasses.fields(config_cls)}
     hints = _hints(config_cls)
     for key, value in table.items():
@@ -84,6 +85,102 @@ def check_algorithm_table(algorithm: str, config_cls: type, table: dict[str, Any
         annotation = hints.get(key, _default_type(fields[key].default))
         if not conforms(value, annotation):
             raise SuiteError(f"{where}: {key!r} must be {describe(annotation)}, got {value!r}")
+        check_range(key, value, where)
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The numbers a parameter may take: ``least`` (excluded when ``open_below``) to ``most``."""
+
+    least: float
+    most: float
+    open_below: bool = False
+
+    def holds(self, value: float) -> bool:
+        above = value > self.least if self.open_below else value >= self.least
+        return above and value <= self.most
+
+    def text(self) -> str:
+        below = f"> {self.least:g}" if self.open_below else f">= {self.least:g}"
+        return below if math.isinf(self.most) else f"{below} and <= {self.most:g}"
+
+
+POSITIVE = Range(0.0, math.inf, open_below=True)
+COUNT = Range(1, 10**6)  # a per-update count: its largest value still ends an update in reasonable time
+FRACTION = Range(0.0, 1.0)
+# By parameter name, for the built-in algorithms' and plugins' Config fields alike; a name ending in "_lr"
+# or "_batch_size" takes the range of "lr" or "batch_size".
+RANGES: dict[str, Range] = {
+    "lr": POSITIVE,
+    "batch_size": Range(1, 10**8),
+    "update_epochs": Range(1, 10**4),
+    "ft_denoising_steps": COUNT,
+    "num_sample": COUNT,
+    "action_gradient_steps": COUNT,
+    "critic_update_ratio": COUNT,
+    "buffer_size": Range(1, 10**9),
+    "replay_ratio": Range(0.0, 10**4, open_below=True),
+    "n_critic_warmup_itr": Range(0, 10**6),
+    "gamma": Range(0.0, 1.0, open_below=True),
+    "gae_lambda": FRACTION,
+    "td_lambda": FRACTION,
+    "td_alpha": FRACTION,
+    "gamma_denoising": FRACTION,
+    "expectile": Range(0.0, 1.0, open_below=True),
+    "critic_tau": FRACTION,
+    "target_ema_rate": FRACTION,
+    "exploration_weight": FRACTION,
+    "max_grad_norm": POSITIVE,
+    "target_kl": POSITIVE,
+}
+
+
+def _range_of(key: str) -> Range | None:
+    for suffix in ("lr", "batch_size"):
+        if key == suffix or key.endswith(f"_{suffix}"):
+            return RANGES[suffix]
+    return RANGES.get(key)
+
+
+def check_range(key: str, value: Any, where: str) -> None:
+    """A number is finite (TOML's nan and inf are refused) and within ``key``'s range where it has one."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SuiteError(f"{where}: {key!r} must be a finite number, got {value!r}")
+    bounds = _range_of(key)
+    if bounds is not None and not bounds.holds(value):
+        raise SuiteError(f"{where}: {key!r} must be {bounds.text()}, got {value!r}")
+
+
+def check_device(device: str, where: str) -> None:
+    """``device`` names a torch device this machine has: cpu, cuda or cuda:N below its GPU count, mps."""
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise SuiteError(f"{where}: 'device' {device!r} is not a torch device name (cpu, cuda, cuda:0, mps)") from None
+    if parsed.type == "cpu":
+        return
+    if parsed.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count and (parsed.index is None or parsed.index < count):
+            return
+        have = f"{count} CUDA device(s), cuda:0 to cuda:{count - 1}" if count else "no CUDA device"
+        raise SuiteError(f"{where}: 'device' {device!r} is not on this machine, which has {have}")
+    if parsed.type == "mps" and torch.backends.mps.is_available():
+        return
+    raise SuiteError(f"{where}: 'device' {device!r} is not available on this machine")
+
+
+def mistyped_keywords(factory: Callable[..., Any], options: dict[str, Any]) -> list[str]:
+    """``KEY: must be TYPE, got VALUE`` for each value of ``options`` not of the type its parameter of
+    ``factory`` is annotated with."""
+    hints = _hints(factory.__init__ if isinstance(factory, type) else factory)  # type: ignore[misc]
+    return [
+        f"{key}: must be {describe(hints[key])}, got {value!r}"
+        for key, value in options.items()
+        if key in hints and not conforms(value, hints[key])
+    ]
 
 
 def _default_type(default: Any) -> Any:
@@ -127,6 +224,8 @@ def check_optimizer_table(optimizer: str, factory: Callable[..., Any], table: di
     open_ended = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values())
     hints = _hints(target.__init__ if isinstance(target, type) else target)  # type: ignore[misc]
     for key, value in table.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise SuiteError(f"{where}: {key!r} of optimizer {optimizer!r} must be a finite number, got {value!r}")
         if key not in parameters:
             if open_ended:
                 continue

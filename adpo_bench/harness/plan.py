@@ -16,7 +16,12 @@ from typing import Any
 from adpo_bench import registry
 from adpo_bench.algorithms.base import build_config, config_to_dict
 from adpo_bench.fileio import canonical_json
-from adpo_bench.harness.checks import check_algorithm_table, check_optimizer_builds, check_optimizer_table
+from adpo_bench.harness.checks import (
+    check_algorithm_table,
+    check_device,
+    check_optimizer_builds,
+    check_optimizer_table,
+)
 from adpo_bench.harness.suite import ARM_KEYS, Suite, SuiteError, check_references
 from adpo_bench.names import InvalidName, check_name
 from adpo_bench.specs import TaskSpec
@@ -129,6 +134,10 @@ def check_suite(suite: Suite) -> None:
     for task in suite.tasks:
         registry.tasks.get(task)
     check_references(suite)
+    check_device(suite.execution["device"], f"{suite.where} [execution]")
+    for i, ov in enumerate(suite.overrides):
+        if "device" in ov.get("execution", {}):
+            check_device(ov["execution"]["device"], f"{suite.where} overrides[{i}] execution")
     for algorithm in suite.algorithms:
         config_cls = registry.algorithms.get(algorithm).Config
         check_algorithm_table(

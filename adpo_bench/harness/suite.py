@@ -294,7 +294,8 @@ def _check_execution(execution: dict[str, Any], where: str) -> None:
         if key == "gpus_per_cell" and (
             isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= GPUS_PER_CELL_MAX
         ):
-            raise SuiteError(f"{where}: 'gpus_per_cell' must be a number from 0 to {GPUS_PER_CELL_MAX}, got {value!r}")
+            most = GPUS_PER_CELL_MAX
+            raise SuiteError(f"{where}: 'gpus_per_cell' must be a number >= 0 and <= {most}, got {value!r}")
         if key in ("workers", "checkpoint_every", "cpus_per_cell") and not (
             _positive_int(value) or (value is None and key != "workers")
         ):
@@ -308,7 +309,7 @@ def _check_budget(budget: dict[str, Any], where: str) -> None:
             if not isinstance(value, bool):
                 raise SuiteError(f"{where}: {key!r} must be true or false, got {value!r}")
         elif not _positive_int(value) or value > BUDGET_MAXIMA[key]:
-            raise SuiteError(f"{where}: {key!r} must be an integer from 1 to {BUDGET_MAXIMA[key]:,}, got {value!r}")
+            raise SuiteError(f"{where}: {key!r} must be a positive integer up to {BUDGET_MAXIMA[key]:,}, got {value!r}")
 
 
 def _check_keys(table: dict[str, Any], allowed: set[str], where: str) -> None:
