@@ -40,6 +40,10 @@ class TaskSpec:
     pretrain: dict[str, Any] = field(default_factory=dict)
     description: str = ""
     unavailable: Callable[[], str | None] | None = None
+    # Whether the reference's env stack reports a time limit as terminal: gym 0.22's TimeLimit under its
+    # MultiStep wrapper says terminated = truncated = True there (robomimic's: terminated = False).
+    # Not part of describe(): it changes nothing unless a budget's reference_time_limits is set.
+    reference_time_limit_terminal: bool = False
 
     def missing(self) -> str | None:
         """Why this task cannot run here (an optional dependency is missing), or None when it can."""

@@ -18,7 +18,7 @@ from adpo_bench import registry
 from adpo_bench.algorithms.common import grad_steps_per_iteration
 from adpo_bench.harness.plan import plan, select
 from adpo_bench.harness.run_cell import prepare_cell
-from adpo_bench.harness.suite import BUDGET_DEFAULTS, builtin_suites, load_suite
+from adpo_bench.harness.suite import ADDED_BUDGET_DEFAULTS, BUDGET_DEFAULTS, builtin_suites, load_suite
 from adpo_bench.store.layout import PENDING, ResultStore
 
 
@@ -192,6 +192,8 @@ NAMED_FIX_SWITCHES = {"dql": {"bc_on_own_samples"}}
 REPRODUCED_ON_PURPOSE = {"dipo": {"act_with_target", "write_back_guided_actions"}}
 # DAWR's TD(λ) discount: the reference's td_values default, 0.99, which its agent never overrides
 PAPER_ONLY = {"dawr": {"gamma": 0.99}}
+# the rollout's reference switches (budget keys), off by default; a cell's budget leaves them out at default
+BUDGET_SWITCHES = {key for key in ADDED_BUDGET_DEFAULTS if key.startswith("reference_")}
 
 
 def fix_switches(algorithm: str) -> set[str]:
@@ -218,7 +220,7 @@ def expected_algorithm(algorithm: str, task: str, *, reference: bool) -> dict[st
     return settings
 
 
-def expected_budget(algorithm: str, task: str) -> dict[str, Any]:
+def expected_budget(algorithm: str, task: str, *, reference: bool) -> dict[str, Any]:
     n_envs, n_steps, dppo_itr, baseline_itr = REFERENCE_BUDGETS[task]
     reference_itr = dppo_itr if algorithm == "dppo" else baseline_itr
     return {
@@ -228,6 +230,7 @@ def expected_budget(algorithm: str, task: str) -> dict[str, Any]:
         "n_steps": n_steps,
         "eval_every": VAL_FREQ - 1,
         "n_eval_envs": n_envs,
+        **({switch: True for switch in BUDGET_SWITCHES} if reference else {}),
     }
 
 
@@ -259,7 +262,7 @@ def test_paper_suites_hold_the_reference_settings_and_the_studys_omega(name: str
                 settings = suite.resolved(algorithm, task, arm)
                 where = f"{name}: {algorithm} on {task}, arm {arm}"
                 assert settings["algorithm"] == expected_algorithm(algorithm, task, reference=reference), where
-                assert settings["budget"] == expected_budget(algorithm, task), where
+                assert settings["budget"] == expected_budget(algorithm, task, reference=reference), where
                 assert settings["optimizers"] == expected_optimizers(algorithm, task), where
                 assert settings["task"] == {}, where
 
@@ -307,6 +310,14 @@ def test_paper_sets_every_reference_switch_of_every_algorithm_and_paper_fixed_no
             for switch in fix_switches(algorithm):
                 assert in_paper.get(switch) is True, f"paper does not set {algorithm}.{switch} on {task}"
                 assert in_fixed.get(switch) is False, f"paper-fixed does not clear {algorithm}.{switch} on {task}"
+            budgets = (
+                paper.resolved(algorithm, task, "adapg")["budget"],
+                fixed.resolved(algorithm, task, "adapg")["budget"],
+            )
+            for switch in BUDGET_SWITCHES:
+                assert ADDED_BUDGET_DEFAULTS[switch] is False, f"budget.{switch}: a fix is the default"
+                assert budgets[0].get(switch) is True, f"paper does not set budget.{switch} for {algorithm} on {task}"
+                assert switch not in budgets[1], f"paper-fixed sets budget.{switch} for {algorithm} on {task}"
 
 
 def test_paper_fixed_differs_from_paper_only_in_the_reference_switches():
@@ -324,6 +335,7 @@ def test_paper_fixed_differs_from_paper_only_in_the_reference_switches():
                 a, b = paper.resolved(algorithm, task, arm), fixed.resolved(algorithm, task, arm)
                 for settings in (a, b):
                     settings["algorithm"] = {k: v for k, v in settings["algorithm"].items() if k not in drop}
+                    settings["budget"] = {k: v for k, v in settings["budget"].items() if k not in BUDGET_SWITCHES}
                 assert a == b, (algorithm, task, arm)
 
 

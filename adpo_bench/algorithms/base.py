@@ -141,5 +141,30 @@ def build_config(algorithm: type[Algorithm], params: dict[str, Any]) -> Any:
     return algorithm.Config(**converted)
 
 
+IDENTITY_NEUTRAL = "identity_neutral_at_default"
+
+
+def added_switch(default: bool = False) -> Any:
+    """A Config field added after cells were recorded, whose default is the behaviour they ran with.
+
+    A cell's id hashes its parameters (:func:`config_to_dict`), so a plain new field would give every
+    recorded cell a new id. A field declared this way is left out of those parameters while it holds
+    its default and is part of them once set: adding it keeps every recorded id, and setting it makes
+    a new cell. ``build_config`` restores the default of a field left out.
+    """
+    return field(default=default, metadata={IDENTITY_NEUTRAL: True})
+
+
+def _left_out(spec: dataclasses.Field[Any], value: Any) -> bool:
+    return bool(spec.metadata.get(IDENTITY_NEUTRAL)) and value == spec.default
+
+
 def config_to_dict(config: Any) -> dict[str, Any]:
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(config).items()}
+    """The parameters that make a cell's identity: every field of ``config``, less the
+    :func:`added_switch` fields that hold their default."""
+    out = {}
+    for spec in dataclasses.fields(config):
+        value = getattr(config, spec.name)
+        if not _left_out(spec, value):
+            out[spec.name] = list(value) if isinstance(value, tuple) else value
+    return out

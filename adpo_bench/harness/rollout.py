@@ -130,6 +130,15 @@ class WorkerGroup:
             self._process.kill()
 
 
+def time_limit_as_terminal(
+    terminated: NDArray[np.bool_], truncated: NDArray[np.bool_]
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Gymnasium's (terminated, truncated) as gym 0.22's ``TimeLimit`` under the reference's ``MultiStep``
+    reports them: the limit ends the episode as terminal and is a truncation only where the env did not
+    terminate in that step too (Gymnasium says truncated there as well)."""
+    return terminated | truncated, truncated & ~terminated
+
+
 @dataclass
 class EpisodeStats:
     returns: list[float] = field(default_factory=list)
@@ -149,6 +158,7 @@ class EnvPool:
         n_groups: int = 1,
         workers: bool = False,
         device: torch.device | None = None,
+        time_limits_terminal: bool = False,
     ) -> None:
         if n_envs % n_groups:
             raise ValueError(f"n_envs {n_envs} is not divisible by n_groups {n_groups}")
@@ -158,6 +168,7 @@ class EnvPool:
         self.n_envs = n_envs
         self.per_group = per_group
         self.device = device or torch.device("cpu")
+        self.time_limits_terminal = time_limits_terminal
         self._obs: list[NDArray[np.float32]] | None = None
         self._running_return = np.zeros(n_envs)
         self._running_length = np.zeros(n_envs, dtype=np.int64)
@@ -240,6 +251,8 @@ class EnvPool:
         reward = np.concatenate([r[1] for _, r in parts])
         terminated = np.concatenate([r[2] for _, r in parts])
         truncated = np.concatenate([r[3] for _, r in parts])
+        if self.time_limits_terminal:
+            terminated, truncated = time_limit_as_terminal(terminated, truncated)
         final_obs = np.concatenate([r[4]["final_obs"] for _, r in parts])
         success = np.concatenate([r[4]["success"] for _, r in parts])
         extras_keys = parts[0][0][2].keys()

@@ -35,6 +35,7 @@ from adpo_bench.cpus import rollout_threads, threads_per_cell
 from adpo_bench.fileio import CorruptFile, remove_stale_temporaries, sync_jsonl
 from adpo_bench.harness.plan import Cell
 from adpo_bench.harness.rollout import EnvPool, EpisodeStats
+from adpo_bench.harness.suite import budget_value
 from adpo_bench.specs import TaskSpec
 from adpo_bench.store.layout import CellDir
 from adpo_bench.store.provenance import provenance
@@ -159,6 +160,8 @@ class CellRunner:
             n_groups=groups,
             workers=workers,
             device=self.device,
+            time_limits_terminal=self.task.reference_time_limit_terminal
+            and budget_value(self.budget, "reference_time_limits"),
         )
         n_eval = self.budget["n_eval_envs"]
         self.eval_envs = EnvPool(

@@ -83,6 +83,15 @@ BUDGET_DEFAULTS: dict[str, Any] = {
     "env_groups": 1,
     "reset_every_iteration": False,
 }
+# Budget keys added after cells were recorded, with the default those cells ran with. As an
+# algorithm's ``added_switch`` fields (adpo_bench/algorithms/base.py), each is left out of a cell's
+# budget while it holds its default, so adding it changed no recorded cell's id; read them with
+# :func:`budget_value`.
+ADDED_BUDGET_DEFAULTS: dict[str, Any] = {
+    # True: a time limit ends an episode as terminal where the reference's env stack reports it so
+    # (TaskSpec.reference_time_limit_terminal: gym 0.22's TimeLimit on the locomotion tasks)
+    "reference_time_limits": False,
+}
 # The largest value of each count of a budget: beyond it a cell would not end (or not fit in memory).
 BUDGET_MAXIMA: dict[str, int] = {
     "n_iterations": 10**6,
@@ -168,6 +177,7 @@ class Suite:
                 out["optimizers"].setdefault(arm_name, {}).update(table)
             out["algorithm"].update(ov.get("algorithms", {}).get(algorithm, {}))
             out["task"].update(ov.get("tasks", {}).get(task, {}))
+        out["budget"] = {k: v for k, v in out["budget"].items() if not _added_at_default(k, v)}
         return out
 
     def arm(self, name: str, tables: dict[str, dict[str, Any]]) -> Arm:
@@ -302,10 +312,20 @@ def _check_execution(execution: dict[str, Any], where: str) -> None:
             raise SuiteError(f"{where}: {key!r} must be a positive integer, got {value!r}")
 
 
+def _added_at_default(key: str, value: Any) -> bool:
+    return key in ADDED_BUDGET_DEFAULTS and value == ADDED_BUDGET_DEFAULTS[key]
+
+
+def budget_value(budget: dict[str, Any], key: str) -> Any:
+    """``budget[key]``, or the default of an added key that a cell's budget leaves out."""
+    return budget[key] if key in budget else ADDED_BUDGET_DEFAULTS[key]
+
+
 def _check_budget(budget: dict[str, Any], where: str) -> None:
-    _check_keys(budget, set(BUDGET_DEFAULTS), where)
+    defaults = BUDGET_DEFAULTS | ADDED_BUDGET_DEFAULTS
+    _check_keys(budget, set(defaults), where)
     for key, value in budget.items():
-        if isinstance(BUDGET_DEFAULTS[key], bool):
+        if isinstance(defaults[key], bool):
             if not isinstance(value, bool):
                 raise SuiteError(f"{where}: {key!r} must be true or false, got {value!r}")
         elif not _positive_int(value) or value > BUDGET_MAXIMA[key]:

@@ -230,6 +230,7 @@ def _spec(name: str, description: str) -> TaskSpec:
         dataset=f"adpo_bench/{name}/medium-v0",
         pretrain={"mlp_dims": (512, 512, 512), "time_dim": 16, "activation": "relu", "n_updates": 50_000},
         description=description,
+        reference_time_limit_terminal=True,  # D4RL registers the v2 envs with gym 0.22's TimeLimit(1000)
     )
 
 
