@@ -34,6 +34,7 @@ COUNT_MINIMUMS = {
     "denoising_steps": 1,
     "seed": 0,
     "seeds": 0,
+    "rerun": 0,
 }
 
 
@@ -319,6 +320,51 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_merge(args: argparse.Namespace) -> int:
+    """Stores from several machines or cluster jobs into one (adpo_bench/store/merge.py states the rule)."""
+    from adpo_bench.store.layout import ResultStore
+    from adpo_bench.store.merge import merge_stores
+
+    sources = [ResultStore(path) for path in args.results]
+    for source in sources:
+        if not source.suites():
+            raise CliError(f"no results under {source.root}")
+    report = merge_stores(sources, ResultStore(args.into))
+    print(
+        f"merged into {args.into}: {report.copied} cell(s) copied, {report.same} already there with the same outcome, "
+        f"{report.unfinished} unfinished left out; suites {', '.join(report.suites)}"
+    )
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from adpo_bench.store.bundle import export_bundle
+    from adpo_bench.store.layout import ResultStore
+
+    path = export_bundle(ResultStore(_results(args)), args.suite, args.output, with_checkpoints=args.with_checkpoints)
+    print(f"{args.suite}: {path}")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    """Check every hash of a bundle; with ``--rerun K`` rerun K of its cells here and compare their curves."""
+    import tempfile
+
+    from adpo_bench.store.bundle import open_bundle
+
+    with tempfile.TemporaryDirectory(prefix="adpo-bench-verify-") as scratch:
+        bundle = open_bundle(args.bundle, Path(scratch) / "results")
+        print(f"{args.bundle}: suite {bundle.suite}, {len(bundle.files)} files, every sha256 matches its manifest")
+        if not args.rerun:
+            return 0
+        from adpo_bench.harness.verify import DIFFERS, rerun_cells
+
+        results = rerun_cells(bundle, args.rerun, Path(scratch) / "rerun", seed=args.seed)
+        for result in results:
+            print(f"  {result.label}: {result.outcome} ({result.detail})")
+        return 1 if any(r.outcome == DIFFERS for r in results) else 0
+
+
 # --- data and pretrain ---------------------------------------------------------------------
 def cmd_data_make(args: argparse.Namespace) -> int:
     from adpo_bench.datasets import MAKERS
@@ -599,6 +645,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_leaderboard)
 
+    p = sub.add_parser("merge", help="merge result stores from several machines into one")
+    p.add_argument("--results", action="append", required=True, help="a store to merge (repeat for each)")
+    p.add_argument("--into", required=True, help="the store to merge into (created if absent)")
+    p.set_defaults(func=cmd_merge)
+
+    p = sub.add_parser("export", help="pack a suite's finished cells into a bundle anyone can verify")
+    p.add_argument("--suite", required=True)
+    p.add_argument("--results", help=f"result store (default ${RESULTS_ENV} or ./results)")
+    p.add_argument("--output", required=True, help="the bundle file to write (.tar.gz)")
+    p.add_argument("--with-checkpoints", action="store_true", help="also pack the cells' checkpoints")
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("verify", help="check a bundle's hashes; --rerun K reruns K of its cells here")
+    p.add_argument("bundle")
+    p.add_argument("--rerun", type=int, default=0, metavar="K", help="cells to rerun and compare (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="which cells --rerun draws (default 0)")
+    p.set_defaults(func=cmd_verify)
+
     p = sub.add_parser("check", help="contract tests of registered items, plugins included (one line each)")
     p.add_argument(
         "names", nargs="*", metavar="NAME", help="items to check (KIND:NAME where a name is ambiguous; default: all)"
@@ -697,8 +761,12 @@ def one_line_errors() -> tuple[type[BaseException], ...]:
     from adpo_bench.harness.suite import SuiteError
     from adpo_bench.names import InvalidName, PathEscape
     from adpo_bench.registry import RegistryError
+    from adpo_bench.store.bundle import BundleError
+    from adpo_bench.store.merge import MergeConflict
 
     return (
+        BundleError,
+        MergeConflict,
         CliError,
         RegistryError,
         SuiteError,
