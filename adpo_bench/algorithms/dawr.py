@@ -54,7 +54,8 @@ class DAWRConfig:
     # targets, which broadcasts to every (state, target) pair of the minibatch.
     reference_critic_loss: bool = False
     # True reproduces the reference's TD(λ) successors: the next buffered row (so a truncation bootstraps
-    # from the next episode's first state), the trace cut only by terminations, no bootstrap at the buffer end.
+    # from the next episode's first state), the trace cut only by terminations, and the buffer's last row
+    # bootstrapped from V of its own state.
     reference_td_bootstrap: bool = False
     value_batch_size: int = 10_000
 
@@ -76,11 +77,10 @@ def td_lambda_targets(
 def reference_td_successors(values: Tensor, terminated: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """(next values, terminated, cut) as the reference's ``td_values`` reads a (T, n_envs) buffer:
     every row's successor is the next buffered row, whatever episode it belongs to, only a
-    termination stops the trace, and the last row is taken as terminal (no bootstrap)."""
-    next_values = torch.cat([values[1:], torch.zeros_like(values[:1])])
-    ends = terminated.clone()
-    ends[-1] = True
-    return next_values, ends, torch.zeros_like(terminated)
+    termination stops the trace, and the last row, which has no next row, bootstraps from V of its
+    own state (its ``next_value`` starts as ``state_values[-1]``)."""
+    next_values = torch.cat([values[1:], values[-1:]])
+    return next_values, terminated, torch.zeros_like(terminated)
 
 
 def value_loss(values: Tensor, targets: Tensor) -> Tensor:

@@ -93,14 +93,31 @@ def test_the_reference_critic_loss_is_the_mean_over_all_state_target_pairs():
     assert torch.allclose(values.grad, torch.tensor([-1.0, 0.0]))
 
 
-def test_reference_td_successors_take_the_next_row_and_stop_only_at_terminations_and_the_end():
+def test_reference_td_successors_take_the_next_row_stop_only_at_terminations_and_end_on_the_own_state():
     values = torch.tensor([[0.5, 1.0], [2.0, 3.0], [4.0, 5.0]])
-    terminated = torch.tensor([[False, True], [False, False], [False, False]])
+    terminated = torch.tensor([[False, True], [False, False], [False, True]])
     next_values, ends, cut = reference_td_successors(values, terminated)
-    assert torch.equal(next_values, torch.tensor([[2.0, 3.0], [4.0, 5.0], [0.0, 0.0]]))
-    assert ends.tolist() == [[False, True], [False, False], [True, True]]
+    assert torch.equal(next_values, torch.tensor([[2.0, 3.0], [4.0, 5.0], [4.0, 5.0]]))
+    assert ends.tolist() == terminated.tolist()  # the last row is not made terminal
     assert not cut.any()
-    assert not terminated[-1].any()  # the buffer's own flags are left alone
+
+
+def test_the_reference_bootstraps_the_buffers_last_row_from_its_own_states_value():
+    # td_values, by hand: its next_value starts as state_values[-1] (0 where terminated[-1]), so the last
+    # row's target is V + α·(r + γ·V(s_{T-1}) − V); a row after it would have bootstrapped from V(s_T).
+    algo = make_algorithm(DAWR, {"buffer_size": 10, "reference_td_bootstrap": True, "td_alpha": 0.8})
+    with torch.no_grad():
+        list(algo.critic.parameters())[-1].add_(1.0)  # the output bias: V well away from 0
+    rollout(algo, 2, n_envs=4)
+    data = algo.buffer.ordered()
+    data["terminated"][-1, 3] = True
+    values, targets = algo._td_targets(data, DAWR._episode_cuts(data))
+    reward, gamma, alpha = data["reward"][-1], algo.gamma, 0.8
+    own = torch.where(data["terminated"][-1], 0.0, values[-1])
+    assert torch.allclose(targets[-1], values[-1] + alpha * (reward + gamma * own - values[-1]), atol=1e-6)
+    unbootstrapped = values[-1] + alpha * (reward - values[-1])
+    assert (targets[-1, :3] - unbootstrapped[:3]).abs().min() > 0.1  # what the project had before
+    assert torch.allclose(targets[-1, 3], unbootstrapped[3])
 
 
 def test_reference_td_bootstrap_matches_the_reference_recursion_across_a_truncation():
@@ -110,14 +127,14 @@ def test_reference_td_bootstrap_matches_the_reference_recursion_across_a_truncat
     data = algo.buffer.ordered()
     data["terminated"][3, 1] = True
     values, targets = algo._td_targets(data, DAWR._episode_cuts(data))
-    # the reference's td_values: dones[-1] = 1; next = V[t + 1]·(1 − done[t]); val = α·δ + γλ(1 − done[t])·val
+    # the reference's td_values: next = V[t + 1]·(1 − done[t]), at the last row V[-1]·(1 − done[-1]);
+    # val = α·δ + γλ(1 − done[t])·val
     gamma, lam, alpha = algo.gamma, 0.95, 0.8
-    rewards, dones = data["reward"], data["terminated"].clone().float()
-    dones[-1] = 1.0
+    rewards, dones = data["reward"], data["terminated"].float()
     expected = torch.zeros_like(values)
     val = torch.zeros(values.shape[1])
     for t in range(values.shape[0] - 1, -1, -1):
-        next_value = values[t + 1] * (1 - dones[t]) if t < values.shape[0] - 1 else torch.zeros_like(val)
+        next_value = values[min(t + 1, values.shape[0] - 1)] * (1 - dones[t])
         val = alpha * (rewards[t] + gamma * next_value - values[t]) + gamma * lam * (1 - dones[t]) * val
         expected[t] = val + values[t]
     assert torch.allclose(targets, expected, atol=1e-5)
