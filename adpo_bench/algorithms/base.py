@@ -82,6 +82,12 @@ class Algorithm:
         self.networks: dict[str, nn.Module] = {}
         self.optimizers: dict[str, torch.optim.Optimizer] = {}
 
+    @property
+    def acts_on_final_obs(self) -> bool:
+        """Whether the rollout hands ``act`` the final observation of an episode truncated in the last
+        step, not the next episode's first (the reference's IDQL and QSM, see harness/rollout.py)."""
+        return False
+
     # --- the loop's calls ------------------------------------------------------------------
     def act(self, obs: Tensor, *, deterministic: bool) -> tuple[Tensor, dict[str, Tensor]]:
         raise NotImplementedError

@@ -10,6 +10,9 @@ Three learners share each replay minibatch, in the reference's order:
 The policy improves only through action selection: ``num_sample`` candidates per observation,
 of which evaluation takes the argmax of min(Q₁', Q₂') and training draws one with weight
 ``exploration_weight`` where min(Q₁', Q₂') − V > 0 and 1 − ``exploration_weight`` elsewhere.
+
+``reference_obs_copy`` reproduces the reference's rollout: after a truncation the policy acts once on
+the ended episode's final state (harness/rollout.py, ``act_on_final_obs``).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from adpo_bench.algorithms.base import AlgorithmContext
+from adpo_bench.algorithms.base import AlgorithmContext, added_switch
 from adpo_bench.algorithms.common import grad_steps_per_iteration, gradient_step, mean_metrics, soft_update
 from adpo_bench.algorithms.critics import fit_double_q
 from adpo_bench.algorithms.replay import ReplayAlgorithm, ReplayBuffer
@@ -47,6 +50,9 @@ class IDQLConfig:
     randn_clip_value: float = 3.0
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's shallow copy of the observation: after a truncation the policy acts
+    # once on the ended episode's final state, and that step is stored from it as a non-terminal transition.
+    reference_obs_copy: bool = added_switch()
 
 
 def expectile_loss(diff: Tensor, tau: float) -> Tensor:
@@ -70,6 +76,10 @@ class IDQL(ReplayAlgorithm):
     version = 1
     roles = ("actor", "critic_q", "critic_v")
     Config = IDQLConfig
+
+    @property
+    def acts_on_final_obs(self) -> bool:
+        return bool(self.config.reference_obs_copy)
 
     def __init__(self, ctx: AlgorithmContext) -> None:
         super().__init__(ctx)

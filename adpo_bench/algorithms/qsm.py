@@ -6,6 +6,8 @@ sampled (with noise) from the current policy and scored by an EMA target critic;
 two Q heads of ∇ₓQ(s, x) at x = x_t, the *noised* buffer action q_sample(a, t, ε), t ~ U{0..K−1}.
 Evaluating the score at the noised action (not at the clean one, as the paper's algorithm box
 reads) follows the reference code; the actor steps only after ``n_critic_warmup_itr``.
+``reference_obs_copy`` reproduces the reference's rollout: after a truncation the policy acts once on
+the ended episode's final state (harness/rollout.py, ``act_on_final_obs``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from adpo_bench.algorithms.base import AlgorithmContext
+from adpo_bench.algorithms.base import AlgorithmContext, added_switch
 from adpo_bench.algorithms.common import gradient_step, mean_metrics, soft_update
 from adpo_bench.algorithms.critics import DoubleQActorCritic, double_q_step
 
@@ -50,6 +52,9 @@ class QSMConfig:
     randn_clip_value: float = 3.0
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's shallow copy of the observation: after a truncation the policy acts
+    # once on the ended episode's final state, and that step is stored from it as a non-terminal transition.
+    reference_obs_copy: bool = added_switch()
 
 
 class QSM(DoubleQActorCritic):
@@ -57,6 +62,10 @@ class QSM(DoubleQActorCritic):
     version = 1
     roles = ("actor", "critic")
     Config = QSMConfig
+
+    @property
+    def acts_on_final_obs(self) -> bool:
+        return bool(self.config.reference_obs_copy)
 
     def __init__(self, ctx: AlgorithmContext) -> None:
         super().__init__(ctx, capacity_steps=ctx.config.buffer_size)

@@ -159,6 +159,7 @@ class EnvPool:
         workers: bool = False,
         device: torch.device | None = None,
         time_limits_terminal: bool = False,
+        act_on_final_obs: bool = False,
     ) -> None:
         if n_envs % n_groups:
             raise ValueError(f"n_envs {n_envs} is not divisible by n_groups {n_groups}")
@@ -169,6 +170,7 @@ class EnvPool:
         self.per_group = per_group
         self.device = device or torch.device("cpu")
         self.time_limits_terminal = time_limits_terminal
+        self.act_on_final_obs = act_on_final_obs
         self._obs: list[NDArray[np.float32]] | None = None
         self._running_return = np.zeros(n_envs)
         self._running_length = np.zeros(n_envs, dtype=np.int64)
@@ -229,9 +231,9 @@ class EnvPool:
             for g, group in enumerate(self.groups):
                 result = group.step_wait()
                 parts.append((pending[g], result))
-                self._obs[g] = result[0]
+                self._obs[g] = self._next_input(result)
                 if step + 1 < n_steps:
-                    pending[g] = self._act(algo, result[0], deterministic=False)
+                    pending[g] = self._act(algo, self._obs[g], deterministic=False)
                     group.step_async(pending[g][1].cpu().numpy())
             transition, reward, done, success = self._merge(parts)
             algo.observe(transition)
@@ -244,6 +246,17 @@ class EnvPool:
             running[done] = 0.0
             length[done] = 0
         return stats
+
+    def _next_input(self, result: StepResult) -> NDArray[np.float32]:
+        """What the policy acts on next: the envs' observations, or with ``act_on_final_obs`` the final
+        observation of each episode truncated in this step (not terminated: the reference's stacks never
+        report both), as the reference's IDQL and QSM pass it on through a shallow copy of the vector env's
+        observation dict into which they wrote the final observations for their replay buffer."""
+        obs, _, terminated, truncated, info = result
+        if not self.act_on_final_obs:
+            return obs
+        ended = (truncated & ~terminated)[:, None]
+        return np.where(ended, info["final_obs"], obs).astype(np.float32)
 
     def _merge(
         self, parts: list[tuple[Any, StepResult]]
