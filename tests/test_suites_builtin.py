@@ -293,12 +293,14 @@ def test_paper_sets_every_reference_switch_of_every_algorithm_and_paper_fixed_no
     builtin = [name for name in registry.algorithms.names() if registry.algorithms.distribution(name) == "adpo-bench"]
     paper, fixed = load_suite("paper"), load_suite("paper-fixed")
     assert sorted(builtin) == sorted(paper.algorithms) == sorted(fixed.algorithms)
-    assert {a: fix_switches(a) for a in ("dppo", "dawr", "dql", "idql", "qsm")} == {
-        "dppo": {"reference_truncation_bootstrap"},
-        "dawr": {"reference_critic_loss", "reference_critic_sampling", "reference_td_bootstrap"},
-        "dql": {"bc_on_own_samples"},
-        "idql": {"reference_obs_copy"},
-        "qsm": {"reference_obs_copy"},
+    noise = "reference_initial_noise"
+    assert {a: fix_switches(a) for a in paper.algorithms} == {
+        "dppo": {"reference_truncation_bootstrap", "reference_reward_scaler", noise},
+        "dipo": {noise},
+        "dawr": {"reference_critic_loss", "reference_critic_sampling", "reference_td_bootstrap", noise},
+        "dql": {"bc_on_own_samples", noise},
+        "idql": {"reference_obs_copy", noise},
+        "qsm": {"reference_obs_copy", noise},
     }
     assert BUDGET_SWITCHES == {"reference_time_limits"}
     for algorithm in paper.algorithms:

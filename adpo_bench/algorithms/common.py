@@ -13,7 +13,10 @@ from torch import Tensor, nn
 class RunningRewardScaler:
     """Divides rewards by the running std of a discounted return, clipped to ±``clip``.
 
-    As the reference's ``RunningRewardScaler``, its own discount is 0.99 whatever the task's.
+    As the reference's ``RunningRewardScaler``, its own discount is 0.99 whatever the task's. Its running
+    variance takes in the returns one vector step at a time and divides the summed squares by the count;
+    with ``reference`` it takes in a call's whole (T, n_envs) block at once and divides by the count − 1,
+    as the reference's ``RunningMeanStd`` does.
     """
 
     def __init__(
@@ -23,8 +26,9 @@ class RunningRewardScaler:
         clip: float = 10.0,
         eps: float = 1e-8,
         device: torch.device | None = None,
+        reference: bool = False,
     ) -> None:
-        self.gamma, self.clip, self.eps = gamma, clip, eps
+        self.gamma, self.clip, self.eps, self.reference = gamma, clip, eps, reference
         self.device = device or torch.device("cpu")
         self.ret = torch.zeros(n_envs, dtype=torch.float64, device=self.device)
         self.mean = torch.zeros((), dtype=torch.float64, device=self.device)
@@ -37,15 +41,21 @@ class RunningRewardScaler:
         total = self.count + b_count
         self.mean = self.mean + delta * b_count / total
         m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
-        self.var = m2 / total
+        self.var = m2 / (total - 1 if self.reference else total)
         self.count = total
 
     def __call__(self, rewards: Tensor, dones: Tensor) -> Tensor:
         """Scale a (T, n_envs) block of rewards; ``dones`` ends each env's running return."""
+        block = []
         for t in range(rewards.shape[0]):
             self.ret = self.ret * self.gamma + rewards[t].double()
-            self._update(self.ret)
+            if self.reference:
+                block.append(self.ret)
+            else:
+                self._update(self.ret)
             self.ret = self.ret * (~dones[t]).double()
+        if block:
+            self._update(torch.cat(block))
         scaled = rewards.double() / torch.sqrt(self.var + self.eps)
         return scaled.clamp(-self.clip, self.clip).to(rewards.dtype)
 

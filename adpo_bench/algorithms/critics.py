@@ -58,7 +58,7 @@ class DoubleQActorCritic(ReplayAlgorithm):
     optimizer each, and a replay buffer of ``capacity_steps`` vector steps.
 
     The Config needs ``actor_lr``, ``critic_lr``, ``critic_dims``, ``batch_size``, ``replay_ratio``,
-    ``scale_reward_factor``, ``min_sampling_denoising_std`` and ``randn_clip_value``.
+    ``scale_reward_factor``, ``min_sampling_denoising_std``, ``randn_clip_value`` and ``reference_initial_noise``.
     """
 
     def __init__(self, ctx: AlgorithmContext, capacity_steps: int) -> None:
@@ -98,6 +98,7 @@ class DoubleQActorCritic(ReplayAlgorithm):
             deterministic=deterministic,
             min_std=cfg.min_sampling_denoising_std,
             randn_clip=cfg.randn_clip_value,
+            clip_initial=not cfg.reference_initial_noise,
             network_for_step=None if network is None else (lambda t: network),
             clip=clip,
         )

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from adpo_bench.algorithms.base import AlgorithmContext
+from adpo_bench.algorithms.base import AlgorithmContext, added_switch
 from adpo_bench.algorithms.common import batched, gae, grad_steps_per_iteration, gradient_step, mean_metrics
 from adpo_bench.algorithms.replay import ReplayAlgorithm, ReplayBuffer
 from adpo_bench.policy.networks import ValueCritic
@@ -48,6 +48,9 @@ class DAWRConfig:
     randn_clip_value: float = 3.0
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's initial noise x_K ~ N(0, I), not clamped to ±randn_clip_value as
+    # the project's is (every later step's noise is clamped in both).
+    reference_initial_noise: bool = added_switch()
     # True reproduces the reference's critic minibatches, drawn from the oldest 1/n_envs of the buffer.
     reference_critic_sampling: bool = False
     # True reproduces the reference's critic loss, mean((V(s) - td)**2) of a (B, 1) output against (B,)
@@ -145,6 +148,7 @@ class DAWR(ReplayAlgorithm):
             deterministic=deterministic,
             min_std=cfg.min_sampling_denoising_std,
             randn_clip=cfg.randn_clip_value,
+            clip_initial=not cfg.reference_initial_noise,
         )
         return actions, {}
 

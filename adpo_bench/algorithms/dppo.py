@@ -25,7 +25,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, Transition
+from adpo_bench.algorithms.base import Algorithm, AlgorithmContext, Transition, added_switch
 from adpo_bench.algorithms.common import RunningRewardScaler, batched, gae, reference_next_values
 from adpo_bench.policy.networks import ValueCritic
 
@@ -54,9 +54,15 @@ class DPPOConfig:
     norm_adv: bool = True
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's initial noise x_K ~ N(0, I), not clamped to ±randn_clip_value as
+    # the project's is (every later step's noise is clamped in both).
+    reference_initial_noise: bool = added_switch()
     logprob_batch_size: int = 10_000
     # True reproduces the reference's GAE at truncations (see the module docstring).
     reference_truncation_bootstrap: bool = False
+    # True reproduces the reference's running reward scaler: one variance update per iteration, its
+    # summed squares divided by the count - 1 (RunningRewardScaler).
+    reference_reward_scaler: bool = added_switch()
 
 
 class DPPO(Algorithm):
@@ -77,7 +83,7 @@ class DPPO(Algorithm):
         self.networks = {"actor_ft": self.actor_ft, "critic": self.critic}
         self.actor_optimizer = self.optimizer("actor", self.actor_ft.parameters(), cfg.actor_lr)
         self.critic_optimizer = self.optimizer("critic", self.critic.parameters(), cfg.critic_lr)
-        self.reward_scaler = RunningRewardScaler(ctx.n_envs, device=self.device)
+        self.reward_scaler = RunningRewardScaler(ctx.n_envs, device=self.device, reference=cfg.reference_reward_scaler)
         self.gamma = ctx.gamma
         k = cfg.ft_denoising_steps
         steps_from_final = torch.arange(k - 1, -1, -1, dtype=torch.float32)
@@ -106,6 +112,7 @@ class DPPO(Algorithm):
             deterministic=deterministic,
             min_std=cfg.min_sampling_denoising_std,
             randn_clip=cfg.randn_clip_value,
+            clip_initial=not cfg.reference_initial_noise,
             network_for_step=self._network_for_step,
             record_last=0 if deterministic else cfg.ft_denoising_steps,
         )

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from adpo_bench.algorithms.base import AlgorithmContext
+from adpo_bench.algorithms.base import AlgorithmContext, added_switch
 from adpo_bench.algorithms.common import gradient_step, soft_update
 from adpo_bench.algorithms.critics import DoubleQActorCritic, double_q_step
 
@@ -46,6 +46,9 @@ class DQLConfig:
     randn_clip_value: float = 3.0
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's initial noise x_K ~ N(0, I), not clamped to ±randn_clip_value as
+    # the project's is (every later step's noise is clamped in both).
+    reference_initial_noise: bool = added_switch()
 
 
 class DQL(DoubleQActorCritic):

@@ -50,6 +50,9 @@ class IDQLConfig:
     randn_clip_value: float = 3.0
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's initial noise x_K ~ N(0, I), not clamped to ±randn_clip_value as
+    # the project's is (every later step's noise is clamped in both).
+    reference_initial_noise: bool = added_switch()
     # True reproduces the reference's shallow copy of the observation: after a truncation the policy acts
     # once on the ended episode's final state, and that step is stored from it as a non-terminal transition.
     reference_obs_copy: bool = added_switch()
@@ -134,6 +137,7 @@ class IDQL(ReplayAlgorithm):
             deterministic=deterministic,
             min_std=cfg.min_sampling_denoising_std,
             randn_clip=cfg.randn_clip_value,
+            clip_initial=not cfg.reference_initial_noise,
         )
         q = self._target_q(repeated, candidates).view(s, n)
         if deterministic or not cfg.use_expectile_exploration:

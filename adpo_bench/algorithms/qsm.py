@@ -52,6 +52,9 @@ class QSMConfig:
     randn_clip_value: float = 3.0
     max_grad_norm: float | None = None
     critic_dims: tuple[int, ...] = (256, 256, 256)
+    # True reproduces the reference's initial noise x_K ~ N(0, I), not clamped to ±randn_clip_value as
+    # the project's is (every later step's noise is clamped in both).
+    reference_initial_noise: bool = added_switch()
     # True reproduces the reference's shallow copy of the observation: after a truncation the policy acts
     # once on the ended episode's final state, and that step is stored from it as a non-terminal transition.
     reference_obs_copy: bool = added_switch()

@@ -140,6 +140,7 @@ class DiffusionPolicy(nn.Module):
         network_for_step: NetworkForStep | None = None,
         record_last: int = 0,
         clip: bool = True,
+        clip_initial: bool = True,
     ) -> tuple[Tensor, Tensor | None]:
         """Run the reverse chain; returns (actions, chain or None), the actions clamped to [-1, 1]
         unless ``clip`` is False (the clamp zeroes the gradient of a differentiable sample out of range).
@@ -147,11 +148,14 @@ class DiffusionPolicy(nn.Module):
         ``record_last = k`` records the last k steps' latents: a (B, k + 1, horizon, act_dim)
         chain whose entry i is the input of step t = k − 1 − i and entry k the final x₀.
         ``deterministic`` follows the reference's evaluation sampling: std clipped at 1e-3 and
-        no noise at t = 0.
+        no noise at t = 0. ``clip_initial = False`` leaves the chain's initial noise x_K unclamped, as the
+        reference does (its later steps' noise it clamps too).
         """
         batch = obs.shape[0]
         shape = (batch, self.config.horizon, self.config.act_dim)
-        x = torch.randn(shape, device=obs.device).clamp_(-randn_clip, randn_clip)
+        x = torch.randn(shape, device=obs.device)
+        if clip_initial:
+            x.clamp_(-randn_clip, randn_clip)
         chain: list[Tensor] | None = [] if record_last else None
         # Every row shares one t per step, so the schedule enters as Python scalars (the buffers' own
         # values) instead of gathered (B, 1, 1) tensors: fewer ops per step, the same arithmetic.
