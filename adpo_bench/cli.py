@@ -307,7 +307,8 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 # --- leaderboard ---------------------------------------------------------------------------
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from adpo_bench.report.leaderboard import write_leaderboard
+    from adpo_bench.report.collect import collect
+    from adpo_bench.report.leaderboard import dirty_text, write_leaderboard
     from adpo_bench.store.layout import ResultStore
 
     store = ResultStore(_results(args))
@@ -317,6 +318,9 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     for suite in suites:
         folder = write_leaderboard(store, suite, _leaderboards(args.output, store))
         print(f"{suite}: {folder / 'README.md'}")
+        dirty = dirty_text(collect(store, suite))
+        if dirty is not None:
+            print(f"  {dirty}")
     return 0
 
 

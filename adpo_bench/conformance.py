@@ -326,7 +326,7 @@ def _through_torch_save(state: Any, what: str) -> Any:
 
 def check_algorithm(name: str, cls: Any) -> None:
     from adpo_bench.algorithms.base import Algorithm
-    from adpo_bench.harness.run_cell import non_finite_tensor
+    from adpo_bench.harness.run_cell import global_rng_state, non_finite_tensor, set_global_rng_state
 
     contracts.check_algorithm(name, cls)
     policy = _small_policy()
@@ -350,8 +350,10 @@ def check_algorithm(name: str, cls: Any) -> None:
         raise Failure(f"state_dict() does not round-trip through load_state_dict: {found}")
     last = ALGORITHM_BUDGET["n_iterations"] - 1
     _seed_everything(2)
+    rng = _through_torch_save({"torch": torch.get_rng_state(), **global_rng_state()}, "the RNG state")
     metrics = _iteration(algo, last, seed=22)
-    _seed_everything(2)
+    torch.set_rng_state(rng["torch"])  # what a resumed cell gets: the generators its checkpoint saved
+    set_global_rng_state(rng)
     twin_metrics = _iteration(twin, last, seed=22)
     found = _difference(metrics, twin_metrics, "metrics") or _difference(
         algo.state_dict(), twin.state_dict(), "state_dict"

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import platform
+import random
 import sys
 import time
 import traceback
@@ -52,6 +53,53 @@ def optimizer_factory(per_role: dict[str, dict[str, Any]]) -> OptimizerFactory:
         return factory(params, lr=lr, **{**defaults, **entry["hyperparameters"]})  # type: ignore[no-any-return]
 
     return make
+
+
+def seed_global_rngs(seed: int) -> None:
+    """Seed torch's, numpy's and Python's global generators, so that a plugin drawing from any of them is
+    reproducible; all three are checkpointed (:func:`global_rng_state`)."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def global_rng_state() -> dict[str, Any]:
+    """numpy's and Python's global generator states as tensors and numbers (a weights-only checkpoint holds them)."""
+    _, keys, position, has_gauss, gauss = np.random.get_state(legacy=True)  # type: ignore[misc]
+    version, internal, python_gauss = random.getstate()
+    return {
+        "numpy": {
+            "keys": torch.from_numpy(np.asarray(keys).astype(np.int64)),
+            "pos": int(position),
+            "has_gauss": int(has_gauss),
+            "gauss": float(gauss),
+        },
+        "python": {
+            "version": int(version),
+            "internal": torch.tensor(internal, dtype=torch.int64),
+            "gauss": python_gauss,
+        },
+    }
+
+
+def set_global_rng_state(state: dict[str, Any]) -> None:
+    """Restore what :func:`global_rng_state` saved (a checkpoint from before it saved them restores nothing)."""
+    if "numpy" in state:
+        saved = state["numpy"]
+        keys = saved["keys"].numpy().astype(np.uint32)
+        np.random.set_state(("MT19937", keys, saved["pos"], saved["has_gauss"], saved["gauss"]))
+    if "python" in state:
+        saved = state["python"]
+        random.setstate((saved["version"], tuple(int(v) for v in saved["internal"].tolist()), saved["gauss"]))
+
+
+def check_identity(cell: Cell, recorded_id: Any, cell_dir: CellDir) -> None:
+    """A cell's stored config must hash to its id: an edited config under an old id would pass for its result."""
+    if recorded_id != cell.cell_id:
+        raise CorruptFile(
+            f"{cell_dir.cell_json}: its config hashes to cell id {cell.cell_id}, not the {recorded_id} it is stored "
+            "under (was it edited?); restore it, or delete the folder to run the cell afresh"
+        )
 
 
 def iteration_seed(seed: int, iteration: int) -> int:
@@ -138,7 +186,7 @@ class CellRunner:
             )
         policy, self.normalization = load_checkpoint(checkpoint, self.task)
         algo_cls = registry.algorithms.get(cell.algorithm)
-        torch.manual_seed(cell.seed)
+        seed_global_rngs(cell.seed)
         self.algo: Algorithm = algo_cls(
             AlgorithmContext(
                 task=self.task,
@@ -189,7 +237,7 @@ class CellRunner:
         return {"iteration": progress.iteration, "env_steps": progress.env_steps, **_episode_row(self.task, stats)}
 
     def _rng_state(self) -> dict[str, Any]:
-        state = {"torch": torch.get_rng_state()}
+        state = {"torch": torch.get_rng_state(), **global_rng_state()}
         if self.device.type == "cuda":
             state["cuda"] = torch.cuda.get_rng_state(self.device)
         return state
@@ -238,6 +286,7 @@ class CellRunner:
         if state is not None:
             self.algo.load_state_dict(state["algorithm"])
             torch.set_rng_state(state["rng"]["torch"])
+            set_global_rng_state(state["rng"])
             if "cuda" in state["rng"]:
                 torch.cuda.set_rng_state(state["rng"]["cuda"], self.device)
             progress = Progress(state["iteration"], state["env_steps"], state["elapsed"], list(state["resumes"]))
@@ -392,7 +441,9 @@ def summarize(
 def run_cell(cell_dir: CellDir, *, threads: int | None = None, progress_bar: bool = False) -> dict[str, Any]:
     """Run (or resume) the cell stored in ``cell_dir``; records a failure before re-raising it."""
     try:
-        cell = Cell.from_record(cell_dir.read_cell()["cell"])
+        record = cell_dir.read_cell()["cell"]
+        cell = Cell.from_record(record)
+        check_identity(cell, record["cell_id"], cell_dir)
     except (KeyError, TypeError) as exc:
         raise CorruptFile(
             f"{cell_dir.cell_json} is corrupt (lacks {exc}); restore it, or delete the folder {cell_dir.path} "
@@ -427,7 +478,12 @@ def run_cell(cell_dir: CellDir, *, threads: int | None = None, progress_bar: boo
 def prepare_cell(cell_dir: CellDir, cell: Cell) -> None:
     """Write ``cell.json`` (config + provenance) unless it already holds this cell."""
     if cell_dir.cell_json.exists():
-        existing = cell_dir.read_cell()
-        if existing.get("cell", {}).get("cell_id") == cell.cell_id:
+        existing = cell_dir.read_cell().get("cell", {})
+        if existing.get("cell_id") == cell.cell_id:
+            try:
+                stored = Cell.from_record(existing)
+            except (KeyError, TypeError):
+                raise CorruptFile(f"{cell_dir.cell_json} is corrupt; restore it, or delete the folder") from None
+            check_identity(stored, cell.cell_id, cell_dir)
             return
     cell_dir.write_cell({"cell": cell.record(), "provenance": provenance(cell)})

@@ -24,6 +24,7 @@ from typing import Any
 from adpo_bench.fileio import CorruptFile
 from adpo_bench.stats import auc_score, final_score
 from adpo_bench.store.layout import DIVERGED, DONE, CellDir, ResultStore
+from adpo_bench.store.provenance import is_dirty
 
 FINAL_FRACTION = 0.1
 DIVERGED_RULE = (
@@ -51,6 +52,7 @@ class CellResult:
     pretrained: float
     summary: dict[str, Any]
     diverged: dict[str, Any] | None = None  # where it stopped (iteration, quantity), for a diverged cell
+    dirty: bool = False  # its provenance names a checkout with uncommitted changes (or no commit)
 
 
 @dataclass
@@ -126,6 +128,14 @@ def _floored(cell_dir: CellDir, divergence: dict[str, Any], curve: list[dict[str
     return [*curve, *({"iteration": i, "env_steps": steps, **floor} for i, steps in unevaluated)]
 
 
+def _ran_dirty(cell_dir: CellDir) -> bool:
+    """Whether the cell's recorded provenance names code nobody can check out (no cell.json: nothing to say)."""
+    if not cell_dir.cell_json.exists():
+        return False
+    provenance = cell_dir.read_cell().get("provenance")
+    return is_dirty(provenance if isinstance(provenance, dict) else {})
+
+
 def collect(store: ResultStore, suite: str) -> SuiteResults:
     plan = store.read_plan(suite)
     if plan is None:
@@ -168,6 +178,7 @@ def collect(store: ResultStore, suite: str) -> SuiteResults:
                 pretrained=values[0],
                 summary=cell_dir.summary() or {},
                 diverged=divergence,
+                dirty=_ran_dirty(cell_dir),
             )
         )
     results.cells = _below_finished(results.cells)

@@ -373,6 +373,22 @@ def _selected_section(
     ]
 
 
+def dirty_text(results: SuiteResults) -> str | None:
+    """One line when cells record a checkout with uncommitted changes: their exact code cannot be checked out."""
+    dirty = sum(c.dirty for c in results.cells)
+    if not dirty:
+        return None
+    return (
+        f"{dirty} of {len(results.cells)} cells ran from a checkout with uncommitted changes (a `-dirty` git commit in "
+        "their provenance; cells run since record the sha256 of the diff): their code cannot be checked out exactly"
+    )
+
+
+def _provenance_note(results: SuiteResults) -> list[str]:
+    text = dirty_text(results)
+    return [] if text is None else [f"_{text}._", ""]
+
+
 def render_markdown(
     results: SuiteResults,
     cells: list[VerdictCell],
@@ -396,6 +412,7 @@ def render_markdown(
     ]
     if results.missing:
         parts += [f"_{results.missing} planned cell(s) have no finished result yet and are left out._", ""]
+    parts += _provenance_note(results)
     for arm in [a for a in results.arms if a != results.baseline]:
         parts += [f"## Verdicts: `{arm}` against `{results.baseline}`", ""]
         header = ["task", *[column_name(a, arm) for a in algorithms]]
