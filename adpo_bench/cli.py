@@ -324,6 +324,23 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """A rerun against a committed store: bit for bit where the same, statistically where not."""
+    from adpo_bench.report.compare import compare_suite
+    from adpo_bench.store.layout import ResultStore
+
+    rerun, committed = ResultStore(_results(args)), ResultStore(args.against)
+    suites = args.suite or [s for s in rerun.suites() if s in committed.suites()]
+    if not suites:
+        raise CliError(f"no suite has results under both {rerun.root} and {committed.root}")
+    equal = True
+    for suite in suites:
+        comparison = compare_suite(rerun, committed, suite)
+        print("\n".join(comparison.lines()))
+        equal = equal and comparison.verdicts_equal
+    return 0 if equal else 1
+
+
 def cmd_merge(args: argparse.Namespace) -> int:
     """Stores from several machines or cluster jobs into one (adpo_bench/store/merge.py states the rule)."""
     from adpo_bench.store.layout import ResultStore
@@ -648,6 +665,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--results leaderboards/results --output leaderboards)",
     )
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser("compare", help="compare a rerun's results with a committed store, statistically")
+    p.add_argument("--results", help=f"the rerun's store (default ${RESULTS_ENV} or ./results)")
+    p.add_argument("--against", required=True, help="the store to compare with (e.g. leaderboards/results)")
+    p.add_argument("--suite", nargs="+", help="only these suites (default: every suite both stores hold)")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("merge", help="merge result stores from several machines into one")
     p.add_argument("--results", action="append", required=True, help="a store to merge (repeat for each)")

@@ -113,3 +113,38 @@ def test_the_leaderboard_check_reports_cells_of_dirty_checkouts(suite: str, tmp_
     out = capsys.readouterr().out
     assert "ran from a checkout with uncommitted changes" in out
     assert "ran from a checkout with uncommitted changes" in (tmp_path / suite / "README.md").read_text()
+
+
+def test_the_prediction_interval_covers_a_new_seed_at_its_level() -> None:
+    from adpo_bench.report.compare import prediction_interval
+
+    rng = np.random.default_rng(0)
+    trials = 4000
+    hits = 0
+    for _ in range(trials):
+        committed = list(rng.normal(size=5))
+        low, high = prediction_interval(committed)
+        hits += low <= rng.normal() <= high
+    assert abs(hits / trials - 0.95) <= 3 * np.sqrt(0.95 * 0.05 / trials)
+
+
+def test_compare_reports_a_rerun_outside_the_committed_seeds_and_a_changed_verdict(tmp_path: Path, capsys) -> None:
+    import shutil
+
+    root = Path(__file__).resolve().parents[1]
+    rerun = tmp_path / "rerun"
+    shutil.copytree(root / "leaderboards/results/smoke", rerun / "smoke")
+    assert main(["compare", "--results", str(rerun), "--against", str(root / "leaderboards/results")]) == 0
+    assert "60 of 60 rerun cells inside" in capsys.readouterr().out
+    for curve in sorted((rerun / "smoke" / "reach" / "qsm" / "adapg").rglob("curve.jsonl")):
+        rows = [json.loads(line) for line in curve.read_text().splitlines()]
+        for row in rows[1:]:
+            row["normalized_score"] += 1.0  # far above every committed seed, on every seed: a verdict moves
+        curve.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert main(["compare", "--results", str(rerun), "--against", str(root / "leaderboards/results")]) == 1
+    out = capsys.readouterr().out
+    assert "55 of 60 rerun cells inside" in out and "55 reproduced to the bit" in out
+    assert (
+        "outside: qsm+adapg on reach, seed 0" in out
+        and "verdict: qsm+adapg on reach: above here, on par committed" in out
+    )
