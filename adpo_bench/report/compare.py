@@ -98,7 +98,7 @@ def compare_suite(rerun: ResultStore, committed: ResultStore, suite: str) -> Com
         label = f"{cell.algorithm}+{cell.arm} on {cell.task}, seed {cell.seed}"
         cells.append(CellAgreement(label, cell.final, low, high, same))
     committed_labels = {(v.arm, v.task, v.algorithm): v for v in verdicts(theirs)}
-    pairs = []
+    pairs: list[tuple[str, str, str]] = []
     for v in verdicts(ours):
         other = committed_labels.get((v.arm, v.task, v.algorithm))
         if v.verdict is None or other is None or other.verdict is None:
