@@ -47,6 +47,9 @@ def _binds(factory: Callable[..., Any], *args: Any, **kwargs: Any) -> str | None
     return None
 
 
+FIRST_OPTIMIZER_VERSION = 1
+
+
 def check_optimizer(name: str, obj: Any) -> None:
     """A callable ``(params, lr=…, **hyperparameters) -> torch.optim.Optimizer``."""
     if not callable(obj):
@@ -54,6 +57,15 @@ def check_optimizer(name: str, obj: Any) -> None:
     problem = _binds(obj, [], lr=1e-3)
     if problem is not None:
         raise ContractError(f"optimizer {name!r} cannot be called as (params, lr=...): {problem}")
+    version = getattr(obj, "version", FIRST_OPTIMIZER_VERSION)
+    if isinstance(version, bool) or not isinstance(version, int) or version < FIRST_OPTIMIZER_VERSION:
+        raise ContractError(f"optimizer {name!r}: version must be an int >= {FIRST_OPTIMIZER_VERSION}, got {version!r}")
+
+
+def optimizer_version(obj: Any) -> int:
+    """An optimizer's version (its ``version`` attribute; 1 where it has none). Bump it whenever its
+    arithmetic changes, so that stored cells of the old arithmetic are not reused."""
+    return int(getattr(obj, "version", FIRST_OPTIMIZER_VERSION))
 
 
 def check_executor(name: str, obj: Any) -> None:

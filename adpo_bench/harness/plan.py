@@ -15,6 +15,7 @@ from typing import Any
 
 from adpo_bench import registry
 from adpo_bench.algorithms.base import build_config, config_to_dict
+from adpo_bench.contracts import FIRST_OPTIMIZER_VERSION, optimizer_version
 from adpo_bench.fileio import canonical_json
 from adpo_bench.harness.checks import (
     check_algorithm_table,
@@ -96,7 +97,10 @@ def _optimizer_for_roles(
     for role in roles:
         chosen = arm if arm.roles is None or role in arm.roles else baseline
         hyperparameters = dict(sorted(chosen.hyperparameters.items()))
-        entry = {"optimizer": chosen.optimizer, "hyperparameters": hyperparameters}
+        entry: dict[str, Any] = {"optimizer": chosen.optimizer, "hyperparameters": hyperparameters}
+        version = optimizer_version(registry.optimizers.get(chosen.optimizer))
+        if version != FIRST_OPTIMIZER_VERSION:  # versions enter ids from 2 on: recorded cells keep theirs
+            entry["version"] = version
         key = canonical_json(entry)
         if key not in built:  # each distinct resolved optimizer is built once, over a probe parameter
             where = f"{suite.where} [optimizers.{chosen.name}] with its overrides"

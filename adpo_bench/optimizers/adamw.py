@@ -17,6 +17,9 @@ def adamw(params: Iterable[Tensor] | Iterable[dict[str, Any]], **hyperparameters
     return torch.optim.AdamW(groups, **hyperparameters)
 
 
+adamw.version = 1  # type: ignore[attr-defined]  # bump when its arithmetic changes (contracts.optimizer_version)
+
+
 def _fused_supported(groups: list[Any]) -> bool:
     tensors = [t for p in groups for t in (p["params"] if isinstance(p, dict) else [p])]
     return bool(tensors) and all(

@@ -44,7 +44,7 @@ import math
 import types
 import warnings
 from collections.abc import Callable, Hashable, Iterable
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from torch import Tensor
@@ -92,6 +92,8 @@ def _layout(params: list[Tensor]) -> Hashable:
 
 class ADAPG(torch.optim.Optimizer):
     """The ADAPG optimizer; see the module docstring for the update and its stated assumptions."""
+
+    version: ClassVar[int] = 1  # bump when its arithmetic changes: stored cells of the old one are not reused
 
     def __init__(
         self,
