@@ -3,9 +3,11 @@
 ``<out>/<suite>/README.md`` (verdicts, rankings, curves), ``verdicts.csv``, ``rankings.csv``,
 ``scores.csv`` (every cell's numbers), ``aggregates.csv``, ``curves/<task>.png`` and, apart from
 them, ``timings.csv``: each cell's wall time and env steps per second, which depend on the machine
-and so differ between two runs that agree on every other byte. ``.leaderboard-files.json``
-lists what the leaderboard wrote; a regeneration deletes only files listed there that it no
-longer writes, never anything else in the folder.
+and so differ between two runs that agree on every other byte; ``site/``, the same results as
+static HTML pages (:mod:`adpo_bench.report.site`), whose scripts lie once for every suite in
+``<out>/_site_assets/``. ``.leaderboard-files.json`` (in a suite's folder and in the assets folder)
+lists what the leaderboard wrote; a regeneration deletes only files listed there that it no longer
+writes, never anything else in the folder.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from adpo_bench.fileio import atomic_write_bytes, atomic_write_json
 from adpo_bench.names import PathEscape, inside
 from adpo_bench.report.collect import DIVERGED_RULE, FINAL_FRACTION, SuiteResults, collect
 from adpo_bench.report.plots import METRIC_LABELS, plot_sensitivity, plot_task
+from adpo_bench.report.site import ASSETS_DIR, asset_files, site_pages, write_site
 from adpo_bench.report.study import BEYOND_MARK, BEYOND_NOTE, TABLE2_OMEGA, beyond_study, task_label
 from adpo_bench.report.tables import (
     AGGREGATE_COLUMNS,
@@ -527,8 +530,26 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
             if sensitivity:
                 written.append(inside(folder, "curves", f"sensitivity-{task}.png"))
                 plot_sensitivity(results, sensitivity, task, written[-1])
+    notes = [note for note in [dirty_text(results)] if note is not None]
+    pages = site_pages(store, results, cells, ranked, study, aggregates, rule_text(results), notes)
+    written += write_site(folder, pages)
+    _record_written(folder, written)
+    _write_assets(Path(out) / ASSETS_DIR)
+    return folder
+
+
+def _write_assets(folder: Path) -> None:
+    """The site's scripts and style sheet, one copy for every suite's site under the output folder."""
+    written = []
+    for name, data in sorted(asset_files().items()):
+        written.append(folder / name)
+        atomic_write_bytes(written[-1], data)
+    _record_written(folder, written)
+
+
+def _record_written(folder: Path, written: list[Path]) -> None:
+    """List ``written`` in the folder's manifest and delete what the last one listed and this one does not."""
     stale = [p for p in _previously_written(folder) if p not in written]
     atomic_write_json(folder / MANIFEST, {"files": sorted(str(p.relative_to(folder)) for p in written)})
     for path in stale:
         path.unlink(missing_ok=True)
-    return folder
