@@ -157,6 +157,7 @@ def test_a_cell_page_shows_its_provenance(store: ResultStore, tmp_path: Path):
     for shown in (f"{3:064x}", "<th>torch threads</th><td>3</td>", "adpo_bench.x:Y", "testhost x86_64", "0123abc"):
         assert shown in page
     assert "<th>checkout</th><td>with uncommitted changes" in page
+    assert "wall_time_s&quot;" not in page  # timings, which depend on the machine, stay in timings.csv
     assert "<th>checkout</th><td>clean</td>" in (site / "cells/reach/dppo/adapg/seed2.html").read_text()
     assert "4 of 20 cells ran from a checkout with uncommitted changes" in (site / "index.html").read_text()
     diverged = (site / "cells/reach/idql/adapg/seed4.html").read_text()

@@ -37,6 +37,8 @@ PLOTLY_JS = "plotly.min.js"
 Page = tuple[str, bytes]  # (path inside the site folder, its bytes)
 CellKey = tuple[str, str, str, int]  # (task, algorithm, arm, seed): one cell of a plan
 CELL_DEPTH = 4  # cells/<task>/<algorithm>/<arm>/
+# summary.json's numbers that differ between two runs agreeing on every other byte: they stay in timings.csv
+MACHINE_TIMINGS = ("wall_time_s", "mean_env_steps_per_s")
 
 
 def cell_key(cell: CellResult) -> CellKey:
@@ -407,7 +409,12 @@ def cell_page(results: SuiteResults, cell: CellResult, record: dict[str, Any] | 
             text("h2", "Resolved config (cell.json)"),
             text("pre", pretty_json(record.get("cell")), {"id": "config"}),
         ]
-    parts += [text("h2", "Summary (summary.json)"), text("pre", pretty_json(summary), {"id": "summary"})]
+    untimed = {k: v for k, v in summary.items() if k not in MACHINE_TIMINGS}
+    parts += [
+        text("h2", "Summary (summary.json)"),
+        text("p", f"Without {', '.join(MACHINE_TIMINGS)}, which depend on the machine: see timings.csv."),
+        text("pre", pretty_json(untimed), {"id": "summary"}),
+    ]
     title = f"{results.suite}: {cell.task} {cell.algorithm}+{cell.arm} seed {cell.seed}"
     return cell_path(cell), _page(title, join(parts, "\n"), CELL_DEPTH, _nav(results, CELL_DEPTH), [figure])
 
