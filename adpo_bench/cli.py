@@ -190,6 +190,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     filters = (args.algorithm, args.optimizer, args.task, args.seeds)
     if not args.all and not any(filters):
         raise CliError("nothing selected: pass --all, or --algorithm/--optimizer/--task/--seeds to pick cells")
+    _choose_loggers(args.logger)
     suite = load_suite(args.suite)  # a suite's own execution.workers is checked as it is read
     workers = args.workers if args.workers is not None else int(suite.execution["workers"])
     cells = plan(suite)
@@ -224,6 +225,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(suite_verdicts(store, suite.name))
         print(f"leaderboard: {folder / 'README.md'}")
     return 1 if report.failed else 0
+
+
+def _choose_loggers(names: list[str]) -> None:
+    """Hand the cells of this run the loggers named on the command line (checked to exist first)."""
+    from adpo_bench import registry
+    from adpo_bench.loggers import LOGGERS_ENV
+
+    for name in names:
+        registry.loggers.get(name)
+    if names:
+        os.environ[LOGGERS_ENV] = ",".join(names)
 
 
 def _say_what_the_verdicts_can_decide(suite: Any, *, quiet: bool) -> None:
@@ -643,6 +655,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun-done", action="store_true", help="run finished cells again from scratch")
     p.add_argument("--leaderboards", help="where to write the leaderboard (default: <results>/leaderboards)")
     p.add_argument("--no-leaderboard", action="store_true", help="do not regenerate the leaderboard")
+    p.add_argument(
+        "--logger", action="append", default=[], metavar="NAME", help="also log to NAME (tensorboard, wandb, …)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
 

@@ -79,6 +79,15 @@ def check_executor(name: str, obj: Any) -> None:
         raise ContractError(f"executor {name!r}: {_what(obj)} has no run(jobs, on_done) method")
 
 
+def check_logger(name: str, obj: Any) -> None:
+    """A callable ``(run: LoggerRun)`` whose result has ``log(prefix, row, step)`` and ``close()``."""
+    if not callable(obj):
+        raise ContractError(f"logger {name!r} must be callable (run), got {_what(obj)}")
+    problem = _binds(obj, None)
+    if problem is not None:
+        raise ContractError(f"logger {name!r} cannot be called as (run): {problem}")
+
+
 def check_algorithm(name: str, obj: Any) -> None:
     """A subclass of :class:`~adpo_bench.algorithms.base.Algorithm` with ``name``, ``roles`` and a
     dataclass ``Config`` whose every field has a default."""

@@ -12,3 +12,13 @@ class MissingExtra(ImportError):
 
 def install_hint(extra: str) -> str:
     return f"pip install 'adpo-bench[{extra}]'"
+
+
+def require(module: str, extra: str, what: str) -> None:
+    """Import ``module`` or raise :class:`MissingExtra` saying which extra ``what`` needs."""
+    import importlib
+
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingExtra(f"{what} needs {module} ({exc}): {install_hint(extra)}") from None

@@ -1,4 +1,4 @@
-"""Registries of tasks, checkpoints, algorithms, optimizers and executors.
+"""Registries of tasks, checkpoints, algorithms, optimizers, executors and loggers.
 
 Each registry reads one entry-point group. The project declares its own built-ins in its
 pyproject under the same groups, so third-party plugins and built-ins take one path.
@@ -232,6 +232,7 @@ checkpoints: Registry[CheckpointSpec] = Registry(
 algorithms: Registry[Any] = Registry("algorithm", "adpo_bench.algorithms", contracts.check_algorithm)
 optimizers: Registry[Any] = Registry("optimizer", "adpo_bench.optimizers", contracts.check_optimizer)
 executors: Registry[Any] = Registry("executor", "adpo_bench.executors", contracts.check_executor)
+loggers: Registry[Any] = Registry("logger", "adpo_bench.loggers", contracts.check_logger)
 
 ALL: dict[str, Registry[Any]] = {
     "tasks": tasks,
@@ -239,4 +240,5 @@ ALL: dict[str, Registry[Any]] = {
     "algorithms": algorithms,
     "optimizers": optimizers,
     "executors": executors,
+    "loggers": loggers,
 }

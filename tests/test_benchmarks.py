@@ -54,17 +54,17 @@ def test_cost_prices_every_locomotion_cell_of_paper_at_the_measured_times(tmp_pa
         run_all.cost(tmp_path)
     (tmp_path / "evaluations.json").write_text(results({"episodes": 40, "episode_length_mean": 900}, 36.0))
     table = "\n".join(run_all.cost(tmp_path))
-    # 900 training iterations of 36 s and 101 evaluations of 36 s: 10.01 h; 3 tasks x 5 seeds per arm
-    assert "| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 15 | 150 |" in table
-    assert "| locomotion, all |  |  |  |  | 30 | **300** (6 days, 2 at a time) |" in table
+    # 900 training iterations of 36 s and 101 evaluations of 36 s: 10.01 h; 3 tasks x 10 seeds per arm
+    assert "| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 30 | 300 |" in table
+    assert "| locomotion, all |  |  |  |  | 60 | **601** (13 days, 2 at a time) |" in table
     # with (b)'s env rate, 8,000 steps/s: 80,000 env steps are 10 s of the 36, on 8 cores 1.25 s, and the
     # other 26 s of network work 0.26 s at the assumed speed-up of 100; the evaluations 36 / 8 s each
     env_only = {"name": "test_rollout[env-only]", "extra_info": {"env_steps_per_s": 8000}}
     (tmp_path / "rollout.json").write_text(json.dumps({"benchmarks": [env_only]}))
     table = "\n".join(run_all.cost(tmp_path))
     gpu_h = (900 * (10 / 8 + 26 / 100) + 101 * 36 / 8) / 3600
-    assert f"| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 15 | 150 | {gpu_h:.1f} |" in table
-    assert f"| **{2 * 15 * gpu_h:.0f}** GPU-node-h |" in table
+    assert f"| dppo-adamw | 36.0 | 36.0 | 900 + 101 | 10.0 | 30 | 300 | {gpu_h:.1f} |" in table
+    assert f"| **{2 * 30 * gpu_h:.0f}** GPU-node-h |" in table
 
 
 def test_the_report_keeps_the_latest_table_of_each_part(tmp_path: Path):

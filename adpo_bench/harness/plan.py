@@ -139,6 +139,8 @@ def check_suite(suite: Suite) -> None:
         registry.tasks.get(task)
     check_references(suite)
     check_device(suite.execution["device"], f"{suite.where} [execution]")
+    for name in suite.execution.get("loggers", []):
+        registry.loggers.get(name)
     for i, ov in enumerate(suite.overrides):
         if "device" in ov.get("execution", {}):
             check_device(ov["execution"]["device"], f"{suite.where} overrides[{i}] execution")

@@ -37,6 +37,7 @@ from adpo_bench.fileio import CorruptFile, remove_stale_temporaries, sync_jsonl
 from adpo_bench.harness.plan import Cell
 from adpo_bench.harness.rollout import EnvPool, EpisodeStats
 from adpo_bench.harness.suite import budget_value
+from adpo_bench.loggers import LoggerRun, Loggers, chosen_loggers
 from adpo_bench.specs import TaskSpec
 from adpo_bench.store.layout import CellDir
 from adpo_bench.store.provenance import provenance
@@ -223,10 +224,23 @@ class CellRunner:
         )
         self.eval_steps = math.ceil(self.task.max_episode_steps / self.task.act_steps) + 1
         self.checkpoint_every = cell.execution.get("checkpoint_every") or self.budget["eval_every"]
+        self.loggers = Loggers([], LoggerRun(cell.label, cell.cell_id, {}, cell_dir.path, 0))
 
     def close(self) -> None:
+        self.loggers.close()
         self.train_envs.close()
         self.eval_envs.close()
+
+    def _open_loggers(self, start_step: int) -> None:
+        cell = self.cell
+        run = LoggerRun(
+            f"{cell.suite}/{cell.task}/{cell.algorithm}/{cell.arm}/seed{cell.seed}",
+            cell.cell_id,
+            cell.config,
+            self.dir.path,
+            start_step,
+        )
+        self.loggers = Loggers(chosen_loggers(cell.execution), run)
 
     def evaluate(self, progress: Progress) -> dict[str, Any]:
         """One full episode on each eval env with the policy as it is, seeded by the cell and ``progress``."""
@@ -309,6 +323,9 @@ class CellRunner:
             curve[-1].update(wall_time=progress.elapsed, env_steps_per_s=None)
             self._save(progress, curve, iterations)
 
+        self._open_loggers(0 if state is None else progress.iteration + 1)
+        if state is None:
+            self.loggers.log("eval", curve[0])
         bar = tqdm(
             total=n_iterations,
             initial=progress.iteration,
@@ -351,6 +368,7 @@ class CellRunner:
             progress.elapsed += t2 - t0
             iterations.append(row)
             self.dir.append_iteration(row)  # a live view; a resume rewrites the rows past its checkpoint
+            self.loggers.log("train", row)
             if progress.iteration % self.budget["eval_every"] == 0 or progress.iteration == n_iterations:
                 t3 = time.perf_counter()
                 evaluation = self.evaluate(progress)
@@ -367,6 +385,7 @@ class CellRunner:
                     wall_time=progress.elapsed, env_steps_per_s=len(since) * steps_per_iteration / seconds
                 )
                 curve.append(evaluation)
+                self.loggers.log("eval", evaluation)
             if progress.iteration % self.checkpoint_every == 0 or progress.iteration == n_iterations:
                 self._save(progress, curve, iterations)
             bar.update(1)

@@ -72,7 +72,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from adpo_bench.names import LEADERBOARDS_DIR, InvalidName, check_name
+from adpo_bench.names import LEADERBOARDS_DIR, InvalidName, check_name, is_valid_name
 
 BUDGET_DEFAULTS: dict[str, Any] = {
     "n_iterations": 20,
@@ -111,6 +111,7 @@ EXECUTION_DEFAULTS: dict[str, Any] = {
     "workers": 1,
     "cpus_per_cell": None,  # CPUs the ray and slurm executors reserve per cell (default: its torch threads)
     "gpus_per_cell": 0.0,  # GPUs per cell; ray shares one among cells at a fraction, slurm takes whole ones
+    "loggers": [],  # names in the adpo_bench.loggers group (tensorboard, wandb, ...); `run --logger` adds more
 }
 GPUS_PER_CELL_MAX = 64
 DEFAULT_CANDIDATE_ROLES = ["actor"]
@@ -297,6 +298,8 @@ def _positive_int(value: Any) -> bool:
 def _check_execution(execution: dict[str, Any], where: str) -> None:
     _check_keys(execution, set(EXECUTION_DEFAULTS), where)
     for key, value in execution.items():
+        if key == "loggers" and (not isinstance(value, list) or not all(is_valid_name(n) for n in value)):
+            raise SuiteError(f"{where}: 'loggers' must be a list of logger names, got {value!r}")
         if key == "device" and not isinstance(value, str):
             raise SuiteError(f"{where}: 'device' must be a torch device name, got {value!r}")
         if key == "env_workers" and (isinstance(value, bool) or value not in (0, 1)):
