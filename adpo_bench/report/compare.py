@@ -7,7 +7,8 @@ rerun is compared statistically:
 * each rerun cell's final score against the committed seeds of its (task, algorithm, arm): inside
   their 95 % normal prediction interval, mean ± t(0.975, n - 1) s sqrt(1 + 1/n), which a new seed
   from the same distribution falls in 95 % of the time;
-* the verdict of every (arm, task, algorithm) equal in both.
+* the verdict of every (arm, task, algorithm) that the rerun has as many seeds of as the store, equal
+  in both.
 
 A cell whose curve equals the committed one (timings aside) is reported as reproduced to the bit.
 """
@@ -56,7 +57,8 @@ class Comparison:
         out = [
             f"{self.suite}: {inside} of {len(self.cells)} rerun cells inside the committed seeds' {LEVEL:.0%} "
             f"prediction interval (a rerun from the same distribution: about {LEVEL:.0%}); {bitwise} reproduced to "
-            f"the bit; verdicts {'all equal' if self.verdicts_equal else 'DIFFER'}"
+            f"the bit; {len(self.verdicts)} verdicts with the same seed counts "
+            f"{'all equal' if self.verdicts_equal else 'DIFFER'}"
         ]
         out += [
             f"  outside: {c.label}: {c.final:.4g} not in [{c.low:.4g}, {c.high:.4g}]"
@@ -103,5 +105,7 @@ def compare_suite(rerun: ResultStore, committed: ResultStore, suite: str) -> Com
         other = committed_labels.get((v.arm, v.task, v.algorithm))
         if v.verdict is None or other is None or other.verdict is None:
             continue
+        if (v.verdict.n_candidate, v.verdict.n_baseline) != (other.verdict.n_candidate, other.verdict.n_baseline):
+            continue  # a partial rerun: its verdict answers another question
         pairs.append((f"{v.algorithm}+{v.arm} on {v.task}", v.verdict.label, other.verdict.label))
     return Comparison(suite, cells, pairs)
