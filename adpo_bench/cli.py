@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -190,7 +191,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     filters = (args.algorithm, args.optimizer, args.task, args.seeds)
     if not args.all and not any(filters):
         raise CliError("nothing selected: pass --all, or --algorithm/--optimizer/--task/--seeds to pick cells")
-    _choose_loggers(args.logger)
+    _check_loggers(args.logger)
     suite = load_suite(args.suite)  # a suite's own execution.workers is checked as it is read
     workers = args.workers if args.workers is not None else int(suite.execution["workers"])
     cells = plan(suite)
@@ -199,17 +200,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     # a folder the user named is checked before any cell runs; the store's own with the store
     boards = _leaderboards(args.leaderboards, store) if args.leaderboards and not args.no_leaderboard else None
     executor = _executor(args, workers)
-    report = run_suite(
-        suite,
-        store,
-        chosen,
-        cells,
-        executor,
-        rerun_failed=args.rerun_failed,
-        rerun_done=args.rerun_done,
-        progress=not args.quiet,
-        on_start=lambda: _say_what_the_verdicts_can_decide(suite, quiet=args.quiet),
-    )
+    with _loggers_for_this_run(args.logger):
+        report = run_suite(
+            suite,
+            store,
+            chosen,
+            cells,
+            executor,
+            rerun_failed=args.rerun_failed,
+            rerun_done=args.rerun_done,
+            progress=not args.quiet,
+            on_start=lambda: _say_what_the_verdicts_can_decide(suite, quiet=args.quiet),
+        )
     skipped = ", ".join(f"{n} {s}" for s, n in sorted(report.skipped.items())) or "none"
     diverged = f" ({report.diverged} diverged)" if report.diverged else ""
     print(
@@ -227,15 +229,28 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 1 if report.failed else 0
 
 
-def _choose_loggers(names: list[str]) -> None:
-    """Hand the cells of this run the loggers named on the command line (checked to exist first)."""
+def _check_loggers(names: list[str]) -> None:
     from adpo_bench import registry
-    from adpo_bench.loggers import LOGGERS_ENV
 
     for name in names:
         registry.loggers.get(name)
+
+
+@contextlib.contextmanager
+def _loggers_for_this_run(names: list[str]) -> Iterator[None]:
+    """Hand this run's cells (and the worker processes they run in) the loggers named on the command line."""
+    from adpo_bench.loggers import LOGGERS_ENV
+
+    before = os.environ.get(LOGGERS_ENV)
     if names:
         os.environ[LOGGERS_ENV] = ",".join(names)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(LOGGERS_ENV, None)
+        else:
+            os.environ[LOGGERS_ENV] = before
 
 
 def _say_what_the_verdicts_can_decide(suite: Any, *, quiet: bool) -> None:

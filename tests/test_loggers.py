@@ -116,3 +116,13 @@ def test_wandb_records_the_cell_as_an_offline_run(tmp_path: Path, monkeypatch: p
     data = log.read_bytes()
     assert b"tiny/reach/dppo/adamw/seed0" in data  # its name
     assert b"train/pg_loss" in data and b"eval/normalized_score" in data and b"actor_lr" in data  # rows, config
+
+
+def test_a_runs_loggers_end_with_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    monkeypatch.delenv(LOGGERS_ENV, raising=False)
+    suite = write_suite(tmp_path, n_iterations=2)
+    args = ["run", "--suite", str(suite), "--optimizer", "adamw", "--seeds", "0", "--results", str(tmp_path / "r")]
+    assert main([*args, "--quiet", "--no-leaderboard", "--logger", "tensorboard"]) == 0
+    assert LOGGERS_ENV not in os.environ  # a later run in this process (or a test) logs nothing unasked
