@@ -2,6 +2,7 @@
 
     python benchmarks/run_all.py --output /tmp/bench            # all of it, at the study's scale
     python benchmarks/run_all.py --output /tmp/bench --only optimizers update
+    python benchmarks/run_all.py --output /tmp/bench --reference DIR     # and the reference itself (part ``reference``)
     ADPO_BENCH_SCALE=small python benchmarks/run_all.py --output /tmp/bench-check   # a quick check of the machinery
 
 Each part runs in its own process and leaves its raw results in ``--output`` (pytest-benchmark JSON,
@@ -23,16 +24,21 @@ load average, is kept in ``--output``/parts, so that parts run at different time
   3 iterations (memory.py).
 * ``executors`` (g): smoke cells per hour with 2 local workers (fork server, fresh interpreters) against 1
   (executor_overhead.py).
+* ``reference``, only with ``--reference DIR`` (a checkout of irom-lab/dppo at 7b10df6): DPPO's iteration
+  phase by phase and one iteration of each off-policy algorithm, the project against the reference code
+  itself, alternated in one run at the same thread count (bench_reference.py; ``--reference-python``: its
+  interpreter).
 * ``cost``: the `paper` suite's locomotion cells priced at (e)'s iterations and evaluations, per cell and in
   total, on this machine and (an estimate from (b)'s env rate and the assumptions named in ``cost``) on a GPU node.
 
-``ADPO_BENCH_SCALE=small`` shrinks (c), (e) and (f) (benchmarks/paper_cells.py); ``ADPO_BENCH_DEVICE=cuda`` runs
-(c), (e) and (f) on a GPU.
+``ADPO_BENCH_SCALE=small`` shrinks (c), (e), (f) and ``reference`` (benchmarks/paper_cells.py);
+``ADPO_BENCH_DEVICE=cuda`` runs (c), (e) and (f) on a GPU.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -320,6 +326,31 @@ PARTS: dict[str, tuple[str, Callable[[Path], Table]]] = {
 }
 
 
+REFERENCE_TITLE = "The project against the reference code itself (irom-lab/dppo 7b10df6), alternated in one run"
+
+
+def reference(output: Path, source: Path, python: Path) -> Table:
+    """bench_reference.py against the reference checkout ``source``: its table and the machine it ran on."""
+    target = output / "reference.md"
+    command = [sys.executable, str(HERE / "bench_reference.py"), "--reference", str(source), "--python", str(python)]
+    command += ["--output", str(target), "--json", str(output / "reference.json")]
+    run([*command, "--logs", str(output / "reference-logs")], output / "reference.log")
+    return target.read_text().splitlines()[2:]
+
+
+def selected_parts(args: argparse.Namespace) -> dict[str, tuple[str, Callable[[Path], Table]]]:
+    """The parts to run: ``--only``'s, else all; ``reference`` only when ``--reference`` is given."""
+    parts = dict(PARTS)
+    if args.reference is not None:
+        part = functools.partial(reference, source=args.reference, python=args.reference_python)
+        parts["reference"] = (REFERENCE_TITLE, part)
+    keys = args.only or list(parts)
+    missing = [key for key in keys if key not in parts]
+    if missing:
+        raise SystemExit(f"run_all: the part {missing[0]!r} needs --reference DIR")
+    return {key: parts[key] for key in keys}
+
+
 def load_average() -> str:
     return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -327,7 +358,11 @@ def load_average() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, required=True, help="a folder for the raw results and benchmarks.md")
-    parser.add_argument("--only", nargs="+", choices=list(PARTS), help="only these parts")
+    parser.add_argument("--only", nargs="+", choices=[*PARTS, "reference"], help="only these parts")
+    parser.add_argument("--reference", type=Path, help="a checkout of irom-lab/dppo at 7b10df6: runs `reference`")
+    parser.add_argument(
+        "--reference-python", type=Path, default=Path(os.environ.get("ADPO_REFERENCE_PYTHON", "/tmp/refenv/bin/python"))
+    )
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     parts = args.output / "parts"
@@ -335,8 +370,7 @@ def main() -> None:
     scale = os.environ.get("ADPO_BENCH_SCALE", "paper")
     device = os.environ.get("ADPO_BENCH_DEVICE", "cpu")
     command = " ".join(["python", "benchmarks/run_all.py", *sys.argv[1:]])
-    for key in args.only or list(PARTS):
-        title, part = PARTS[key]
+    for key, (title, part) in selected_parts(args).items():
         started, load_before = time.perf_counter(), load_average()
         table = part(args.output)
         context = (
@@ -351,7 +385,7 @@ def main() -> None:
 
 def write_report(output: Path) -> None:
     """benchmarks.md: the latest table of every part that has run into ``output``, in the parts' order."""
-    tables = [output / "parts" / f"{key}.md" for key in PARTS]
+    tables = [output / "parts" / f"{key}.md" for key in [*PARTS, "reference"]]
     lines = ["# adpo_bench benchmarks", ""]
     lines += [line for table in tables if table.exists() for line in (table.read_text(), "")]
     (output / "benchmarks.md").write_text("\n".join(lines))
