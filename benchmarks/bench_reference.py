@@ -28,10 +28,11 @@ The reference's side is benchmarks/reference_agent.py (its agents' own ``run()``
 its files); the project's is the `paper` suite's seed-0 AdamW cell built by the harness's CellRunner
 (benchmarks/paper_cells.py), ``collect`` then ``update`` as ``CellRunner.run`` runs them. Each
 program runs its envs as it does by default (the reference in 40 worker processes, the project in
-process). The first ``--warmup`` iterations of each are not counted. ``--weights`` gives the reference
-a pre-trained policy and its normalization (a folder with ``normalization.npz`` and
-``pretrain_epoch*_weights.npz``); without it the reference's networks keep their random
-initialisation (what an iteration costs does not depend on the weights but through episode lengths).
+process). The first ``--warmup`` iterations of each (at least 1: the reference's buffers fill themselves
+at their first entry) are not counted. ``--weights`` gives the reference a pre-trained policy and its
+normalization (a folder with ``normalization.npz`` and ``pretrain_epoch*_weights.npz``); without it the
+reference's networks keep their random initialisation (the weights change an iteration's cost only
+through the episodes' lengths).
 
 ``--scale small`` (or ``ADPO_BENCH_SCALE=small``): 8 envs × 50 chunk steps, batches of 200, replay
 ratio 2, buffers of 250 vector steps, in both programs: it checks the machinery, its times are not the
@@ -101,6 +102,7 @@ class Worker:
         )
         self.built: dict[str, Any] = {}
         self.results: list[Result] = []
+        self.done = False
 
     def _receive(self) -> dict[str, Any]:
         assert self.process.stdout is not None
@@ -116,11 +118,20 @@ class Worker:
             raise RuntimeError(f"the {self.name} worker sent {message} where {key!r} was due")
         return message[key]
 
-    def iterate(self) -> Result:
-        """One iteration: the worker is waiting before it; it is idle again when this returns."""
+    def start(self) -> None:
+        """Wait until the worker is built and waiting before its first iteration."""
+        self.built = self.expect("built")
         self.expect("ready")
+
+    def iterate(self) -> Result:
+        """One iteration, from a worker waiting before it; when this returns the worker is idle again
+        (waiting before the next iteration, or done), so nothing of it runs beside the other program's."""
         self._send("go")
         result: Result = self.expect("result")
+        message = self._receive()
+        if "ready" not in message and "done" not in message:
+            raise RuntimeError(f"the {self.name} worker sent {message} after its iteration")
+        self.done = "done" in message
         return result
 
     def _send(self, command: str) -> None:
@@ -129,11 +140,18 @@ class Worker:
         self.process.stdin.flush()
 
     def finish(self) -> None:
-        self.expect("done")
+        if not self.done:
+            raise RuntimeError(f"the {self.name} worker has iterations left")
         self.process.wait()
 
     def kill(self) -> None:
-        if self.process.poll() is None:
+        """Ask a worker still running to stop (it closes its envs), and kill it if it does not."""
+        if self.process.poll() is not None:
+            return
+        try:
+            self._send("stop")
+            self.process.wait(timeout=60)
+        except (OSError, subprocess.TimeoutExpired):
             self.process.kill()
             self.process.wait()
 
@@ -163,7 +181,7 @@ def measure(args: argparse.Namespace, algorithm: str, logs: Path) -> tuple[Worke
         )
         try:
             for worker in workers:
-                worker.built = worker.expect("built")
+                worker.start()
             for i in range(iterations):
                 for worker in workers:
                     result = worker.iterate()
@@ -396,8 +414,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     default_scale = os.environ.get("ADPO_BENCH_SCALE", "paper")
     parser.add_argument("--scale", choices=["paper", "small"], default=default_scale)
     parser.add_argument("--threads", type=int, default=allowed_cores(), help="torch threads in both programs")
-    parser.add_argument("--repeats", type=int, default=3, help="counted iterations of each program (>= 3)")
-    parser.add_argument("--warmup", type=int, default=1, help="iterations of each program not counted")
+    parser.add_argument("--repeats", type=int, default=3, help="counted iterations of each program")
+    parser.add_argument("--warmup", type=int, default=1, help="uncounted iterations of each program (>= 1)")
     parser.add_argument("--only", nargs="+", choices=ALGORITHMS, default=list(ALGORITHMS))
     parser.add_argument("--output", type=Path, help="write the Markdown table here too")
     parser.add_argument("--json", type=Path, help="write every iteration's phases here")
@@ -405,8 +423,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--project-worker", choices=ALGORITHMS, help=argparse.SUPPRESS)
     parser.add_argument("--iterations", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    if args.repeats < 1 or args.warmup < 0:
-        parser.error("--repeats must be >= 1 and --warmup >= 0")
+    if args.repeats < 1 or args.warmup < 1:
+        # the reference's buffers fill themselves at their first entry, in the first iteration
+        parser.error("--repeats must be >= 1 and --warmup >= 1")
     return args
 
 

@@ -45,7 +45,7 @@ def test_small_scale_against_the_reference_times_every_algorithm_in_both_program
     if not REFERENCE_PYTHON.exists():
         pytest.skip(f"no reference interpreter at {REFERENCE_PYTHON} (ADPO_REFERENCE_PYTHON; bench_reference.py)")
     command = [sys.executable, str(RUNNER), "--reference", str(REFERENCE), "--python", str(REFERENCE_PYTHON)]
-    command += ["--scale", "small", "--threads", "1", "--repeats", "1", "--warmup", "0"]
+    command += ["--scale", "small", "--threads", "1", "--repeats", "1", "--warmup", "1"]
     command += ["--output", str(tmp_path / "t.md")]
     subprocess.run(command, check=True, cwd=ROOT, capture_output=True, env={**os.environ, "HF_HUB_OFFLINE": "1"})
     table = (tmp_path / "t.md").read_text()
