@@ -10,6 +10,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -57,3 +58,17 @@ def test_small_scale_against_the_reference_times_every_algorithm_in_both_program
     assert re.search(r"^CPU: .+\(\d+ CPUs\)\.$", table, re.MULTILINE)
     for side in ("Reference", "Project"):
         assert re.search(rf"^{side}: torch .+ CPU capability \w+, 1 torch threads, .*BLAS_INFO=", table, re.MULTILINE)
+
+
+def test_the_table_gives_medians_their_spread_and_both_ratios():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import bench_reference
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    reference = SimpleNamespace(results=[{"rollout_s": s, "iteration_s": 2 * s} for s in (3.0, 4.0, 9.0)])
+    project = SimpleNamespace(results=[{"rollout_s": s, "iteration_s": 2 * s} for s in (1.0, 2.0, 2.5)])
+    rows = bench_reference.table({"dipo": (reference, project)})
+    assert rows[2] == "| dipo | rollout | 4.00 (3.00–9.00) | 2.00 (1.00–2.50) | 0.50 | 2.00× |"
+    assert rows[3] == "| dipo | **iteration** | 8.00 (6.00–18.00) | 4.00 (2.00–5.00) | 0.50 | 2.00× |"
+    assert len(rows) == 4  # phases neither program timed are left out
