@@ -70,7 +70,7 @@ def list_suites() -> None:
     """The built-in suites with their size, description, expected time and what their verdict tables can
     decide; reads TOML, imports no torch."""
     from adpo_bench.harness.suite import builtin_suites, load_suite
-    from adpo_bench.report.design import design_lines
+    from adpo_bench.report.design import design_lines, table_designs
 
     print("suites:")
     for name in sorted(builtin_suites()):
@@ -79,7 +79,7 @@ def list_suites() -> None:
         print(f"  {name:<24} {cells:>4} cells  {suite.description}")
         if suite.expected_time:
             print(f"  {'':<24} {'':>4}        expected: {suite.expected_time}")
-        for line in design_lines(suite):
+        for line in design_lines(table_designs(suite)):
             print(f"  {'':<24} {'':>4}        {line}")
 
 
@@ -254,13 +254,14 @@ def _loggers_for_this_run(names: list[str]) -> Iterator[None]:
 
 
 def _say_what_the_verdicts_can_decide(suite: Any, *, quiet: bool) -> None:
-    from adpo_bench.report.design import design_lines, undecidable_warning
+    from adpo_bench.report.design import design_lines, table_designs, undecidable_warning
 
-    warning = undecidable_warning(suite)
+    designs = table_designs(suite)  # each simulates its power: once per run
+    warning = undecidable_warning(suite, designs)
     if warning is not None:
         print(warning, file=sys.stderr)
     if not quiet:
-        print("\n".join(design_lines(suite)), flush=True)
+        print("\n".join(design_lines(designs)), flush=True)
 
 
 def cmd_cell_run(args: argparse.Namespace) -> int:

@@ -96,7 +96,7 @@ def report(tables: int) -> str:
         "# The verdict rule's error rate and power, by simulation",
         "",
         f"Made by `python benchmarks/verdict_calibration.py --output docs/verdict-calibration.md --tables {tables}`; "
-        "the rule and its reasoning: the README's \"How a verdict is decided\". Controls: " + controls + ".",
+        'the rule and its reasoning: the README\'s "How a verdict is decided". Controls: ' + controls + ".",
         "",
         *calibration_table(tables),
         "",

@@ -95,17 +95,17 @@ def metric_values(cell_dir: CellDir, curve: list[dict[str, Any]], metric: str) -
 
 def _below_finished(cells: list[CellResult]) -> list[CellResult]:
     """Diverged cells scored at most the lowest finished score of their task (final and AUC alike)."""
-    out = []
-    for cell in cells:
-        finished = [c for c in cells if c.task == cell.task and c.diverged is None]
-        if cell.diverged is not None and finished:
-            cell = dataclasses.replace(
-                cell,
-                final=min(cell.final, *(c.final for c in finished)),
-                auc=min(cell.auc, *(c.auc for c in finished)),
-            )
-        out.append(cell)
-    return out
+    lowest: dict[str, tuple[float, float]] = {}
+    for c in cells:
+        if c.diverged is None:
+            final, auc = lowest.get(c.task, (c.final, c.auc))
+            lowest[c.task] = (min(final, c.final), min(auc, c.auc))
+    return [
+        dataclasses.replace(c, final=min(c.final, lowest[c.task][0]), auc=min(c.auc, lowest[c.task][1]))
+        if c.diverged is not None and c.task in lowest
+        else c
+        for c in cells
+    ]
 
 
 def _floored(cell_dir: CellDir, divergence: dict[str, Any], curve: list[dict[str, Any]]) -> list[dict[str, Any]]:

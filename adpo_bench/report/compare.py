@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import t as student_t
 
-from adpo_bench.report.collect import SuiteResults, collect
+from adpo_bench.report.collect import collect
 from adpo_bench.report.tables import verdicts
 from adpo_bench.store.layout import ResultStore
 
@@ -83,20 +83,16 @@ def prediction_interval(values: list[float], level: float = LEVEL) -> tuple[floa
     return mean - half, mean + half
 
 
-def _scored_curve(results: SuiteResults, cell_id: str) -> list[float] | None:
-    matches = [c for c in results.cells if c.cell_id == cell_id]
-    return matches[0].values + matches[0].returns if matches else None
-
-
 def compare_suite(rerun: ResultStore, committed: ResultStore, suite: str) -> Comparison:
     ours, theirs = collect(rerun, suite), collect(committed, suite)
+    committed_curves = {c.cell_id: c.values + c.returns for c in theirs.cells}
     cells = []
     for cell in sorted(ours.cells, key=lambda c: (c.task, c.algorithm, c.arm, c.seed)):
         reference = theirs.scores(cell.task, cell.algorithm, cell.arm)
         if not reference:
             continue
         low, high = prediction_interval(reference)
-        same = _scored_curve(theirs, cell.cell_id) == cell.values + cell.returns
+        same = committed_curves.get(cell.cell_id) == cell.values + cell.returns
         label = f"{cell.algorithm}+{cell.arm} on {cell.task}, seed {cell.seed}"
         cells.append(CellAgreement(label, cell.final, low, high, same))
     committed_labels = {(v.arm, v.task, v.algorithm): v for v in verdicts(theirs)}

@@ -30,13 +30,14 @@ def table_designs(suite: Suite) -> list[TableDesign]:
     return designs
 
 
-def design_lines(suite: Suite) -> list[str]:
-    return [f"verdicts, {d.line()}" for d in table_designs(suite)]
+def design_lines(designs: list[TableDesign]) -> list[str]:
+    return [f"verdicts, {d.line()}" for d in designs]
 
 
-def undecidable_warning(suite: Suite) -> str | None:
-    """One line when no table of the suite can decide any cell (its curves are still worth running)."""
-    blocked = [d for d in table_designs(suite) if not d.decidable]
+def undecidable_warning(suite: Suite, designs: list[TableDesign]) -> str | None:
+    """One line when a table of the suite (``designs``, :func:`table_designs`) can decide no cell (its curves
+    are still worth running)."""
+    blocked = [d for d in designs if not d.decidable]
     if not blocked:
         return None
     names = ", ".join(d.arm for d in blocked)

@@ -280,13 +280,12 @@ def _aggregate_section(rows: list[dict[str, Any]]) -> list[str]:
     ]
 
 
-def _sensitivity_section(results: SuiteResults, rows: list[dict[str, Any]]) -> list[str]:
+def _sensitivity_section(results: SuiteResults, rows: list[dict[str, Any]], selected: list[SelectedValue]) -> list[str]:
     if not rows or results.sweep is None:
         return []
     parameter = results.sweep["parameter"]
     algorithms = [a for a in ordered_algorithms(results.algorithms) if any(r["algorithm"] == a for r in rows)]
     parts = [f"## Sensitivity to `{parameter}` of `{results.sweep['arm']}`", ""]
-    selected = selected_values(results)
     best = {(s.task, s.algorithm): s.value for s in selected} if selected else best_values(rows)
     header = ["task", *[column_name(a, results.sweep["arm"]) for a in algorithms]]
     with_study = parameter == "omega" and results.sweep["arm"] == "adapg"
@@ -399,6 +398,7 @@ def render_markdown(
     study: list[dict[str, Any]],
     aggregates: list[dict[str, Any]],
     sensitivity: list[dict[str, Any]],
+    selected: list[SelectedValue],
 ) -> str:
     algorithms = ordered_algorithms(results.algorithms)
     parts = [
@@ -438,7 +438,7 @@ def render_markdown(
             parts += _study_section(results, study)
     parts += _diverged_section(results)
     parts += _aggregate_section(aggregates)
-    parts += _sensitivity_section(results, sensitivity)
+    parts += _sensitivity_section(results, sensitivity, selected)
     parts += ["## Rankings", ""]
     for task in results.tasks:
         task_rows = [r for r in ranked if r["task"] == task]
@@ -506,7 +506,8 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
     study = study_rows(cells)
     aggregates = aggregate_rows(results)
     sensitivity = sensitivity_rows(results)
-    markdown = render_markdown(results, cells, ranked, study, aggregates, sensitivity)
+    selected = selected_values(results)
+    markdown = render_markdown(results, cells, ranked, study, aggregates, sensitivity, selected)
     written = [folder / "README.md"]
     atomic_write_bytes(written[0], markdown.encode())
     tables: dict[str, tuple[list[dict[str, Any]], Sequence[str]]] = {
@@ -516,7 +517,7 @@ def write_leaderboard(store: ResultStore, suite: str, out: str | Path) -> Path:
         "aggregates": (aggregates, AGGREGATE_COLUMNS),
         "study": (study, STUDY_COLUMNS),
         "sensitivity": (sensitivity, SENSITIVITY_COLUMNS),
-        "selected": (selected_rows(selected_values(results)), SELECTED_COLUMNS),
+        "selected": (selected_rows(selected), SELECTED_COLUMNS),
         "timings": (timing_rows(results), TIMING_COLUMNS),
     }
     for name, (rows, columns) in tables.items():

@@ -25,11 +25,10 @@ from typing import Any
 
 from adpo_bench.fileio import atomic_write_bytes, canonical_json
 from adpo_bench.names import inside
-from adpo_bench.store.layout import FINISHED, ResultStore
+from adpo_bench.store.layout import FINISHED, RECORD_FILES, ResultStore
 
 ROOT = "bundle"
 MANIFEST = "MANIFEST.json"
-RECORDS = ("cell.json", "curve.jsonl", "iterations.jsonl", "summary.json", "diverged.json")
 CHECKPOINTS = ("checkpoint.pt",)
 MAX_MEMBERS = 200_000
 
@@ -62,7 +61,7 @@ def bundle_members(store: ResultStore, suite: str, *, with_checkpoints: bool = F
         if cell_dir.status() not in FINISHED:
             continue
         finished.append(record)
-        for name in RECORDS + (CHECKPOINTS if with_checkpoints else ()):
+        for name in RECORD_FILES + (CHECKPOINTS if with_checkpoints else ()):
             path = cell_dir.path / name
             if path.exists():
                 members[f"{suite}/{record['relpath']}/{name}"] = path.read_bytes()

@@ -58,6 +58,7 @@ from adpo_bench.names import LEADERBOARDS_DIR, InvalidName, PathEscape, check_na
 PENDING, RUNNING, PARTIAL, DONE, DIVERGED, FAILED = "pending", "running", "partial", "done", "diverged", "failed"
 STATUSES = (PENDING, RUNNING, PARTIAL, DONE, DIVERGED, FAILED)
 FINISHED = (DONE, DIVERGED)
+RECORD_FILES = ("cell.json", "curve.jsonl", "iterations.jsonl", "summary.json", "diverged.json")  # a result's own
 CURVE_TIMINGS = ("wall_time", "env_steps_per_s")  # the fields of a curve row that depend on the machine, not the run
 # A resume checkpoint is torch.save's bytes followed by this tag and their sha256 in hex.
 SEAL_TAG = b"\n#adpo-bench checkpoint sha256 "

@@ -22,9 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from adpo_bench.fileio import atomic_write_bytes, atomic_write_json
-from adpo_bench.store.layout import CURVE_TIMINGS, FINISHED, CellDir, ResultStore
+from adpo_bench.store.layout import CURVE_TIMINGS, FINISHED, RECORD_FILES, CellDir, ResultStore
 
-RESULT_FILES = ("cell.json", "curve.jsonl", "iterations.jsonl", "summary.json", "diverged.json")
 PLAN_HEADER_SKIP = ("cells", "source")
 
 
@@ -83,7 +82,7 @@ def _copy_cell(source: CellDir, target: CellDir) -> None:
         raise MergeConflict(
             f"cell {target.path} is part-run in the target store: finish it (`adpo-bench run`) or move it away first"
         )
-    for name in RESULT_FILES:
+    for name in RECORD_FILES:
         if name == "summary.json":
             continue
         data = _read(source.path / name)

@@ -62,9 +62,11 @@ def test_a_suite_that_cannot_decide_says_so_in_one_line_before_it_runs(tmp_path:
         '[suite]\nname = "tiny"\ntasks = ["reach"]\nalgorithms = ["dppo"]\noptimizers = ["adamw", "adapg"]\n'
         "seeds = 2\n[budget]\nn_iterations = 1\nn_envs = 2\nn_steps = 4\neval_every = 1\nn_eval_envs = 2\n"
     )
-    warning = undecidable_warning(load_suite(str(suite)))
+    tiny = load_suite(str(suite))
+    warning = undecidable_warning(tiny, table_designs(tiny))
     assert warning is not None and "cannot decide any cell" in warning and "\n" not in warning
-    assert undecidable_warning(load_suite("demo")) is None
+    demo = load_suite("demo")
+    assert undecidable_warning(demo, table_designs(demo)) is None
     assert main(["run", "--suite", str(suite), "--all", "--results", str(tmp_path / "r"), "--quiet"]) == 0
     assert warning in capsys.readouterr().err
 
